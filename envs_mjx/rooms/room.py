@@ -246,7 +246,7 @@ class Room(Env):
         self._box = m.body("push_box").id if self.push else -1
         self._box_half = BOXES.get(robot, BoxSpec()).half_size if self.push else None
         start = PUSH_START if self.push else (0.0, 0.0)
-        self._qpos0 = jnp.asarray(start_qpos(m, start, self._box_half))
+        self.start_qpos = start_qpos(m, start, self._box_half)
         self._layout = sensor_layout(m)
         lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
         self._ctrl_lo, self._ctrl_hi = jnp.asarray(lo), jnp.asarray(hi)
@@ -267,6 +267,7 @@ class Room(Env):
         )
         n_front = 2 + (2 if self.box_in_obs else 0) + self._layout.size
         self.phi_mask = np.concatenate([np.ones(n_front, bool), np.zeros(16, bool)])
+        self._first = self.state_at(self.start_qpos)
 
     # brax Env interface -------------------------------------------------------------------
     @property
@@ -314,12 +315,19 @@ class Room(Env):
         data = data.replace(ctrl=ctrl)
         return jax.lax.fori_loop(0, self.substeps, lambda _, d: mjx.step(self.sys, d), data)
 
-    def reset_to(self, qpos: jax.Array, qvel: jax.Array | None = None) -> State:
-        """A fresh episode from an arbitrary configuration (tests, teleporting)."""
-        data = mjx.make_data(self.sys).replace(qpos=qpos)
+    def state_at(self, qpos: np.ndarray, qvel: np.ndarray | None = None) -> State:
+        """The first State of an episode from any configuration, built on the host.
+
+        MuJoCo's own mj_forward (then mjx.put_data) keeps MJX's forward pass out of `reset`: reset
+        is a constant, so the auto-reset that runs on every step costs nothing and jit/vmap of
+        reset compile instantly. Not jittable; tests use it to teleport the agent.
+        """
+        d = mujoco.MjData(self.mj_model)
+        d.qpos[:] = np.asarray(qpos)
         if qvel is not None:
-            data = data.replace(qvel=qvel)
-        data = mjx.forward(self.sys, data)
+            d.qvel[:] = np.asarray(qvel)
+        mujoco.mj_forward(self.mj_model, d)
+        data = mjx.put_data(self.mj_model, d)
         f = self.features(data)
         info: dict[str, Any] = {
             "pos": f["pos"],
@@ -339,7 +347,7 @@ class Room(Env):
 
     def reset(self, rng: jax.Array) -> State:
         del rng  # deterministic start, as in the paper
-        return self.reset_to(self._qpos0)
+        return self._first
 
     def step(self, state: State, action: jax.Array) -> State:
         info = state.info

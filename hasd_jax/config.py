@@ -1,0 +1,234 @@
+"""Frozen configs, presets (`quick`, `paper`) and validation in one place.
+
+Every value a user can set is checked here, so bad input fails with one clear line before anything
+is written. Hyper-parameters of the `paper` preset are the appendix tables (SAC-TQC, LSD, RLHF).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+METHODS = ("lsd", "hasd", "ahasd")
+SELECTIONS = ("uniform", "disagreement", "entropy")
+PRESETS = ("quick", "paper")
+AHASD_ALPHAS = (1.0, 0.5, 0.2, 0.1, 0.0)
+
+
+class ConfigError(ValueError):
+    """A bad user value; the CLI prints its message as one line and exits with code 2."""
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    hidden: tuple[int, ...] = (256, 256)
+    critic_lr: float = 3e-4
+    actor_lr: float = 1e-4
+    n_critics: int = 3
+    n_quantiles: int = 25
+    drop_per_net: int = 2
+    utd: int = 4  # critic updates per scan step
+    policy_delay: int = 2  # one actor/entropy update every `policy_delay` critic updates
+    batch_size: int = 256
+    gamma: float = 0.99
+    tau: float = 0.005  # Polyak rate (the appendix's smoothing coefficient 0.995 = 1 - tau)
+    init_log_alpha: float = 0.0
+    learning_starts: int = 5000  # env steps of uniform random actions before any update
+
+
+@dataclass(frozen=True)
+class SkillConfig:
+    z_dim: int = 2
+    phi_hidden: tuple[int, ...] = (256, 256)
+    phi_lr: float = 3e-4
+    dual_lambda0: float = 3000.0
+    dual_eps: float = 1e-6
+    dual_lr: float = 3e-4
+    phi_updates: int = 1  # phi gradient steps per scan step
+    diayn_skills: int = 0  # 0 = continuous z for DIAYN (Gaussian q), >0 = that many discrete skills
+
+
+@dataclass(frozen=True)
+class FeedbackConfig:
+    segment: int = 25
+    queries: int = 128  # per session
+    sessions: int = 10
+    frequency: int = 12_000  # env steps between sessions
+    start: int = 30_000  # tau: env step of the first session (alpha = 0 before it)
+    ensemble: int = 3
+    hidden: tuple[int, ...] = (256, 256, 256)
+    lr: float = 3e-4
+    batch_size: int = 128
+    max_epochs: int = 200
+    stop_accuracy: float = 0.97
+    selection: str = "uniform"
+    candidates: int = 10  # disagreement/entropy draw this many times `queries` candidates
+    recent_episodes: int = 100
+    teacher: str = ""  # '' = the env's ground truth
+    skip_threshold: float = -math.inf  # skip a query when max segment return <= this
+    equal_threshold: float = 0.0  # label 0.5 when |R1 - R2| < this
+    mistake: float = 0.0  # flip probability
+    myopic_gamma: float = 1.0  # step weight gamma^(seg - 1 - t)
+
+    @property
+    def budget(self) -> int:
+        return self.queries * self.sessions
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    env: str = "nav2d"
+    method: str = "hasd"
+    preset: str = "quick"
+    steps: int = 100_000  # env steps per run (all envs together)
+    num_envs: int = 8
+    seeds: int = 1
+    seed: int = 0  # first seed; runs use seed, seed + 1, ...
+    alphas: tuple[float, ...] = (0.2,)  # HaSD: one run per alpha (vmapped)
+    alpha_set: tuple[float, ...] = AHASD_ALPHAS  # alpha-HaSD: sampled per episode
+    buffer_size: int = 1_000_000  # transitions
+    chunk: int = 25_000  # env steps per jitted call (progress, logging, checkpoints)
+    checkpoint_every: int = 1  # chunks
+    eval_skills: int = 2000
+    sac: SACConfig = field(default_factory=SACConfig)
+    skill: SkillConfig = field(default_factory=SkillConfig)
+    feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
+    smerl_threshold: float = 0.0  # SMERL: R* - eps, the return above which the bonus is given
+    smerl_weight: float = 10.0
+
+    # ---------------------------------------------------------------------------------
+    @property
+    def scan_steps(self) -> int:
+        return self.steps // self.num_envs
+
+    @property
+    def run_alphas(self) -> tuple[float, ...]:
+        """The alpha of each vmapped run group (HaSD sweeps them; others ignore alpha)."""
+        return tuple(self.alphas) if self.method in ("hasd",) else (0.0,)
+
+    @property
+    def num_runs(self) -> int:
+        return self.seeds * len(self.run_alphas)
+
+    @property
+    def uses_feedback(self) -> bool:
+        return self.method in ("hasd", "ahasd", "smerl_pbrl", "cdp")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def paper_preset(env: str) -> dict[str, Any]:
+    """Appendix values: Nav2D or Safety-Gymnasium (rooms)."""
+    if env.startswith("nav2d"):
+        return dict(
+            steps=1_000_000, num_envs=1, chunk=25_000,
+            sac=SACConfig(), skill=SkillConfig(), feedback=FeedbackConfig(),
+        )
+    long = any(r in env for r in ("doggo", "ant"))
+    return dict(
+        steps=10_000_000 if long else 5_000_000, num_envs=1, chunk=50_000, eval_skills=1000,
+        sac=SACConfig(hidden=(512, 512), critic_lr=1e-4, actor_lr=3e-5),
+        skill=SkillConfig(phi_hidden=(512, 512), phi_lr=1e-4),
+        feedback=FeedbackConfig(segment=50, queries=280, frequency=50_000, start=150_000, batch_size=256),
+    )
+
+
+def quick_preset(env: str) -> dict[str, Any]:
+    """A 2-core-CPU run of minutes that still shows the effects.
+
+    8 envs, 2x64 nets, 2 critic updates per 8 env steps, and a low initial entropy temperature
+    (exp(-4.6) = 0.01): with Nav2D's 0.04-unit steps the skill reward is ~1e-2 per step, and at the
+    usual temperature of 1 the policy stays random for longer than the whole quick run.
+    """
+    base = dict(
+        steps=100_000, num_envs=8, chunk=25_000, eval_skills=500,
+        sac=SACConfig(hidden=(64, 64), utd=2, policy_delay=2, batch_size=128, learning_starts=2_000,
+                      critic_lr=1e-3, actor_lr=3e-4, init_log_alpha=-4.6),
+        skill=SkillConfig(phi_hidden=(64, 64), phi_lr=1e-3),
+        feedback=FeedbackConfig(hidden=(64, 64), queries=64, sessions=6, frequency=10_000, start=20_000,
+                                max_epochs=50),
+    )
+    if not env.startswith("nav2d"):
+        base.update(steps=40_000, eval_skills=64, chunk=10_000,
+                    feedback=FeedbackConfig(hidden=(128, 128), segment=50, queries=32, sessions=3,
+                                            frequency=8_000, start=16_000, max_epochs=20))
+    return base
+
+
+def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick", **overrides: Any) -> TrainConfig:
+    """Resolve a preset for `env`, apply overrides (nested ones as 'sac.utd' style keys), validate."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    values = (paper_preset if preset == "paper" else quick_preset)(env)
+    values.update(env=env, method=method, preset=preset)
+    nested: dict[str, dict[str, Any]] = {}
+    for k, v in overrides.items():
+        if v is None:
+            continue
+        if "." in k:
+            group, name = k.split(".", 1)
+            nested.setdefault(group, {})[name] = v
+        else:
+            values[k] = v
+    cfg = TrainConfig(**values)
+    for group, kv in nested.items():
+        if group not in ("sac", "skill", "feedback"):
+            raise ConfigError(f"unknown option group {group!r}")
+        sub = getattr(cfg, group)
+        bad = [n for n in kv if n not in {f.name for f in dataclasses.fields(sub)}]
+        if bad:
+            raise ConfigError(f"unknown option {group}.{bad[0]}")
+        cfg = replace(cfg, **{group: replace(sub, **kv)})
+    validate(cfg)
+    return cfg
+
+
+def _check(ok: bool, msg: str) -> None:
+    if not ok:
+        raise ConfigError(msg)
+
+
+def validate(cfg: TrainConfig) -> None:
+    """Every range and name in one place; raises ConfigError with one line."""
+    from envs_mjx.core import registered
+    from envs_mjx.teachers import teacher_names
+
+    _check(cfg.env in registered(), f"unknown env {cfg.env!r}; known: {', '.join(registered())}")
+    _check(cfg.method in METHODS, f"unknown method {cfg.method!r}; known: {', '.join(METHODS)}")
+    for name in ("steps", "num_envs", "seeds", "chunk", "eval_skills", "buffer_size", "checkpoint_every"):
+        v = getattr(cfg, name)
+        _check(isinstance(v, int) and not isinstance(v, bool) and v > 0, f"{name} must be a positive integer, got {v!r}")
+    _check(cfg.seed >= 0, f"seed must be >= 0, got {cfg.seed}")
+    _check(cfg.steps >= cfg.num_envs, "steps must be at least num_envs")
+    _check(len(cfg.alphas) > 0, "alphas must not be empty")
+    for a in tuple(cfg.alphas) + tuple(cfg.alpha_set):
+        _check(math.isfinite(a), f"alpha must be finite, got {a}")
+        _check(a >= 0, f"alpha must be >= 0 for training, got {a} (the paper warns that a negative alpha "
+                       "learns skills contrary to human values)")
+    s, k, f = cfg.sac, cfg.skill, cfg.feedback
+    for name in ("utd", "policy_delay", "batch_size", "n_critics", "n_quantiles"):
+        _check(getattr(s, name) > 0, f"sac.{name} must be positive")
+    _check(s.utd % s.policy_delay == 0, "sac.utd must be a multiple of sac.policy_delay")
+    _check(0 <= s.drop_per_net < s.n_quantiles, "sac.drop_per_net must be in [0, n_quantiles)")
+    _check(0 < s.gamma < 1, "sac.gamma must be in (0, 1)")
+    _check(0 < s.tau <= 1, "sac.tau must be in (0, 1]")
+    for name in ("critic_lr", "actor_lr"):
+        _check(getattr(s, name) > 0, f"sac.{name} must be positive")
+    _check(s.learning_starts >= 0, "sac.learning_starts must be >= 0")
+    _check(k.z_dim > 0 and k.phi_lr > 0 and k.dual_lambda0 > 0 and k.phi_updates >= 1, "invalid skill settings")
+    _check(f.selection in SELECTIONS, f"unknown query selection {f.selection!r}; known: {', '.join(SELECTIONS)}")
+    _check(f.segment > 0 and f.queries > 0 and f.sessions > 0 and f.frequency > 0, "feedback sizes must be positive")
+    _check(f.start >= 0, "feedback.start must be >= 0")
+    _check(0.0 <= f.mistake <= 1.0, f"feedback.mistake must be in [0, 1], got {f.mistake}")
+    _check(0.0 < f.myopic_gamma <= 1.0, "feedback.myopic_gamma must be in (0, 1]")
+    _check(f.candidates >= 1 and f.ensemble >= 1 and f.batch_size >= 1 and f.max_epochs >= 1, "invalid feedback settings")
+    if f.teacher and not f.teacher.startswith("learned:"):
+        _check(f.teacher in teacher_names() or ":" in f.teacher,
+               f"unknown teacher {f.teacher!r}; known: {', '.join(teacher_names())}, module:function or learned:<path>")
+    if cfg.uses_feedback:
+        last = f.start + (f.sessions - 1) * f.frequency
+        _check(last < cfg.steps, f"feedback schedule does not fit: the last session is at step {last} but the run "
+                                 f"has {cfg.steps} steps (lower feedback.sessions/frequency/start or raise steps)")
+    _check(cfg.buffer_size >= 2 * cfg.num_envs, "buffer_size too small")

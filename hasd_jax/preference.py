@@ -1,0 +1,215 @@
+"""Preference learning inside the jitted loop (PEBBLE-style), as pure functions.
+
+One feedback session = sample candidate segment pairs from the replay buffer, pick `queries` of them
+(uniform, ensemble disagreement or entropy; the first session is always uniform), label them with
+the teacher, append them to a fixed-capacity dataset (capacity = budget) and train the Bradley-Terry
+reward ensemble for up to `max_epochs` epochs (early stop at `stop_accuracy` train accuracy).
+"""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from hasd_jax import networks, replay
+
+
+@struct.dataclass
+class PrefData:
+    seg: jax.Array  # (Q, 2, L, in_dim): concat(obs, action) of both segments
+    label: jax.Array  # (Q,): probability that segment 2 is preferred (0, 0.5 or 1)
+    valid: jax.Array  # (Q,) bool: asked and not skipped
+    count: jax.Array  # int32: queries asked so far (skipped ones count against the budget)
+
+
+@struct.dataclass
+class RewardState:
+    params: Any
+    opt: Any
+    data: PrefData
+    sessions: jax.Array  # int32: sessions done
+    accuracy: jax.Array  # train accuracy after the last session
+    epochs: jax.Array  # epochs run in the last session
+
+
+@struct.dataclass
+class RewardModules:
+    net: Any = struct.field(pytree_node=False)  # shared-input ensemble (inference)
+    train_net: Any = struct.field(pytree_node=False)  # per-member-input ensemble (training)
+    tx: Any = struct.field(pytree_node=False)
+    teacher: Callable = struct.field(pytree_node=False)
+    cfg: Any = struct.field(pytree_node=False)  # FeedbackConfig
+
+
+def make_reward(cfg, teacher: Callable) -> RewardModules:
+    return RewardModules(
+        net=networks.reward_ensemble(cfg.ensemble, cfg.hidden),
+        train_net=networks.reward_ensemble(cfg.ensemble, cfg.hidden, per_member_inputs=True),
+        tx=optax.adam(cfg.lr),
+        teacher=teacher,
+        cfg=cfg,
+    )
+
+
+def init_reward(m: RewardModules, key: jax.Array, in_dim: int) -> RewardState:
+    cfg = m.cfg
+    params = m.net.init(key, jnp.zeros((1, in_dim)))
+    cap = cfg.budget
+    data = PrefData(
+        seg=jnp.zeros((cap, 2, cfg.segment, in_dim), jnp.float32),
+        label=jnp.zeros((cap,), jnp.float32),
+        valid=jnp.zeros((cap,), bool),
+        count=jnp.zeros((), jnp.int32),
+    )
+    return RewardState(params=params, opt=m.tx.init(params), data=data, sessions=jnp.zeros((), jnp.int32),
+                       accuracy=jnp.zeros(()), epochs=jnp.zeros((), jnp.int32))
+
+
+def predict(m: RewardModules, params, x: jax.Array) -> jax.Array:
+    """r_psi(s, a): the ensemble mean, for x = concat(obs, action) of any leading shape."""
+    return jnp.mean(m.net.apply(params, x)[..., 0], axis=0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Bradley-Terry
+def bt_logits(returns1: jax.Array, returns2: jax.Array) -> jax.Array:
+    """Logits of the two-way choice: [sum r(sigma1), sum r(sigma2)]."""
+    return jnp.stack([returns1, returns2], -1)
+
+
+def bt_loss(logits: jax.Array, label: jax.Array) -> jax.Array:
+    """Per-pair cross-entropy of P[sigma2 > sigma1] = softmax(logits)[1] against a soft label."""
+    logp = jax.nn.log_softmax(logits, -1)
+    return -((1.0 - label) * logp[..., 0] + label * logp[..., 1])
+
+
+def segment_returns(m: RewardModules, params, seg: jax.Array, per_member: bool) -> jax.Array:
+    """Summed predicted reward per segment and member: seg (..., 2, L, in) -> (E, ..., 2)."""
+    net = m.train_net if per_member else m.net
+    return jnp.sum(net.apply(params, seg)[..., 0], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Teacher
+def teacher_returns(m: RewardModules, feats: dict) -> jax.Array:
+    """Myopic-weighted ground-truth return of each segment: feats (..., L, ...) -> (...)."""
+    r = m.teacher(feats)
+    length = r.shape[-1]
+    w = m.cfg.myopic_gamma ** (length - 1 - jnp.arange(length, dtype=jnp.float32))
+    return jnp.sum(r * w, axis=-1)
+
+
+def teacher_labels(key: jax.Array, ret1: jax.Array, ret2: jax.Array, cfg) -> tuple[jax.Array, jax.Array]:
+    """BPref's scripted teacher: label = 1[R1 < R2] (ties go to sigma1), with skip, equal, mistake."""
+    label = (ret1 < ret2).astype(jnp.float32)
+    flip = jax.random.uniform(key, label.shape) < cfg.mistake
+    label = jnp.where(flip, 1.0 - label, label)
+    label = jnp.where(jnp.abs(ret1 - ret2) < cfg.equal_threshold, 0.5, label)
+    valid = jnp.maximum(ret1, ret2) > cfg.skip_threshold
+    return label, valid
+
+
+# ---------------------------------------------------------------------------------------------
+# Query selection
+def select_queries(m: RewardModules, params, key: jax.Array, pairs_x: jax.Array, first: jax.Array) -> jax.Array:
+    """Indices of `queries` pairs among the candidates (uniform on the first session)."""
+    cfg = m.cfg
+    k_rand, _ = jax.random.split(key)
+    random_score = jax.random.uniform(k_rand, pairs_x.shape[:1])
+    if cfg.selection == "uniform":
+        score = random_score
+    else:
+        rets = segment_returns(m, params, pairs_x, per_member=False)  # (E, N, 2)
+        p = jax.nn.softmax(rets, -1)
+        if cfg.selection == "disagreement":
+            score = jnp.std(p[..., 0], axis=0)
+        else:  # entropy
+            score = jnp.mean(-jnp.sum(p * jnp.log(p + 1e-12), -1), axis=0)
+        score = jnp.where(first, random_score, score)
+    return jax.lax.top_k(score, cfg.queries)[1]
+
+
+# ---------------------------------------------------------------------------------------------
+# Reward training
+def train_reward(m: RewardModules, params, opt, data: PrefData, key: jax.Array):
+    """Up to max_epochs full passes in minibatches, a separate permutation per member (PEBBLE).
+
+    Stops early once the epoch's train accuracy (mean over members) exceeds stop_accuracy.
+    """
+    cfg = m.cfg
+    cap, bsz, ens = data.label.shape[0], cfg.batch_size, cfg.ensemble
+    n_valid = jnp.sum(data.valid)
+    n_batches = (n_valid + bsz - 1) // bsz
+    max_batches = (cap + bsz - 1) // bsz
+    hard = data.label > 0.5
+
+    def loss_fn(p, idx, mask):
+        seg = data.seg[idx]  # (E, B, 2, L, in)
+        rets = segment_returns(m, p, seg, per_member=True)  # (E, B, 2)
+        ce = bt_loss(rets, data.label[idx])
+        loss = jnp.sum(jnp.sum(ce * mask, -1) / jnp.maximum(jnp.sum(mask), 1.0))
+        correct = jnp.sum(((rets[..., 1] > rets[..., 0]) == hard[idx]) * mask, -1)
+        return loss, correct
+
+    def epoch(carry):
+        p, o, k, e, _ = carry
+        k, kp = jax.random.split(k)
+        noise = jax.random.uniform(kp, (ens, cap))
+        perm = jnp.argsort(jnp.where(data.valid[None], noise, 2.0), axis=-1)  # valid ones first
+        perm = jnp.pad(perm, ((0, 0), (0, max_batches * bsz - cap)))  # padding is masked out below
+
+        def batch(b, inner):
+            p, o, correct = inner
+            idx = jax.lax.dynamic_slice_in_dim(perm, b * bsz, bsz, axis=1)
+            mask = ((b * bsz + jnp.arange(bsz)) < n_valid).astype(jnp.float32)
+
+            def step(args):
+                p, o, correct = args
+                (_, c), g = jax.value_and_grad(loss_fn, has_aux=True)(p, idx, mask)
+                upd, o = m.tx.update(g, o, p)
+                return optax.apply_updates(p, upd), o, correct + c
+
+            return jax.lax.cond(b < n_batches, step, lambda a: a, (p, o, correct))
+
+        p, o, correct = jax.lax.fori_loop(0, max_batches, batch, (p, o, jnp.zeros((ens,))))
+        acc = jnp.mean(correct) / jnp.maximum(n_valid, 1)
+        return p, o, k, e + 1, acc
+
+    def keep_going(carry):
+        return (carry[3] < cfg.max_epochs) & (carry[4] <= cfg.stop_accuracy) & (n_valid > 0)
+
+    p, o, _, epochs, acc = jax.lax.while_loop(keep_going, epoch, (params, opt, key, jnp.zeros((), jnp.int32), jnp.zeros(())))
+    return p, o, acc, epochs
+
+
+def feedback_session(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array) -> RewardState:
+    """Ask `queries` new labels of the simulated teacher and retrain the reward ensemble."""
+    cfg = m.cfg
+    k_seg, k_sel, k_lab, k_train = jax.random.split(key, 4)
+    n_cand = cfg.queries * (1 if cfg.selection == "uniform" else cfg.candidates)
+    segs = replay.sample_segments(buf, k_seg, 2 * n_cand, cfg.segment, cfg.recent_episodes)
+    x = jnp.concatenate([segs["obs"], segs["action"]], -1)  # (2N, L, in)
+    x = jnp.stack([x[:n_cand], x[n_cand:]], 1)  # (N, 2, L, in)
+    idx = select_queries(m, s.params, k_sel, x, s.sessions == 0)
+    feats = jax.tree.map(lambda v: jnp.stack([v[:n_cand], v[n_cand:]], 1)[idx], segs["feats"])
+    rets = teacher_returns(m, feats)  # (Q, 2)
+    label, valid = teacher_labels(k_lab, rets[:, 0], rets[:, 1], cfg)
+    data = add_labels(s.data, x[idx], label, valid)
+    params, opt, acc, epochs = train_reward(m, s.params, s.opt, data, k_train)
+    return s.replace(params=params, opt=opt, data=data, sessions=s.sessions + 1, accuracy=acc, epochs=epochs)
+
+
+def add_labels(data: PrefData, seg: jax.Array, label: jax.Array, valid: jax.Array) -> PrefData:
+    """Append a session's labelled pairs at the dataset's write position (dropping what overflows)."""
+    n = label.shape[0]
+    pos = data.count + jnp.arange(n)
+    pos = jnp.where(pos < data.label.shape[0], pos, data.label.shape[0])  # out of range: dropped
+    return data.replace(
+        seg=data.seg.at[pos].set(seg, mode="drop"),
+        label=data.label.at[pos].set(label, mode="drop"),
+        valid=data.valid.at[pos].set(valid, mode="drop"),
+        count=data.count + n,
+    )

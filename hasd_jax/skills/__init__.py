@@ -1,0 +1,1 @@
+"""Skill-discovery objectives: LSD's phi with a dual Lipschitz constraint, DIAYN's discriminator."""

@@ -1,0 +1,95 @@
+"""LSD / DSD state encoder phi trained by dual gradient descent (CSD/METRA form).
+
+J = E[(phi(s') - phi(s))^T z]  s.t.  ||phi(s') - phi(s)||^2 <= d(s, s')^2, as
+  cst  = min(eps, mean_dims((s' - s)^2) - mean_dims((phi(s') - phi(s))^2))
+  L_phi = -mean(r + lambda * cst)    (lambda held fixed)
+  L_lam = log(lambda) * mean(cst)    (stop-gradient; lambda rises while the constraint is violated)
+phi sees only the observation dims in `mask` (the paper hides the lidar from phi).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from hasd_jax import networks
+
+
+@struct.dataclass
+class PhiState:
+    params: Any
+    opt: Any
+    log_lambda: jax.Array
+    lambda_opt: Any
+
+
+@struct.dataclass
+class PhiModules:
+    net: Any = struct.field(pytree_node=False)
+    tx: Any = struct.field(pytree_node=False)
+    lambda_tx: Any = struct.field(pytree_node=False)
+    eps: float = struct.field(pytree_node=False)
+    index: tuple = struct.field(pytree_node=False)  # observation dims phi sees
+
+
+def make_phi(cfg, obs_dim: int, mask: np.ndarray | None) -> PhiModules:
+    index = tuple(range(obs_dim)) if mask is None else tuple(int(i) for i in np.flatnonzero(mask))
+    return PhiModules(
+        net=networks.phi_encoder(cfg.phi_hidden, cfg.z_dim),
+        tx=optax.adam(cfg.phi_lr),
+        lambda_tx=optax.adam(cfg.dual_lr),
+        eps=cfg.dual_eps,
+        index=index,
+    )
+
+
+def init_phi(m: PhiModules, key: jax.Array, lambda0: float) -> PhiState:
+    params = m.net.init(key, jnp.zeros((1, len(m.index))))
+    log_lambda = jnp.log(jnp.asarray(lambda0, jnp.float32))
+    return PhiState(params=params, opt=m.tx.init(params), log_lambda=log_lambda, lambda_opt=m.lambda_tx.init(log_lambda))
+
+
+def phi_input(m: PhiModules, obs: jax.Array) -> jax.Array:
+    return obs[..., jnp.asarray(m.index)] if len(m.index) != obs.shape[-1] else obs
+
+
+def skill_reward(m: PhiModules, params, obs: jax.Array, next_obs: jax.Array, z: jax.Array) -> jax.Array:
+    """r_DSD = (phi(s') - phi(s))^T z."""
+    x = jnp.concatenate([phi_input(m, obs), phi_input(m, next_obs)], 0)
+    p = m.net.apply(params, x)
+    n = obs.shape[0]
+    return jnp.sum((p[n:] - p[:n]) * z, axis=-1)
+
+
+def constraint(m: PhiModules, params, obs: jax.Array, next_obs: jax.Array) -> jax.Array:
+    """Per-transition slack min(eps, d(s,s')^2 - ||dphi||^2), both as means over their dims."""
+    x, xn = phi_input(m, obs), phi_input(m, next_obs)
+    p, pn = m.net.apply(params, x), m.net.apply(params, xn)
+    dist = jnp.mean((xn - x) ** 2, axis=-1)
+    return jnp.minimum(m.eps, dist - jnp.mean((pn - p) ** 2, axis=-1))
+
+
+def phi_update(m: PhiModules, s: PhiState, obs, next_obs, z) -> tuple[PhiState, dict]:
+    lam = jnp.exp(s.log_lambda)
+
+    def loss_fn(params):
+        x, xn = phi_input(m, obs), phi_input(m, next_obs)
+        both = m.net.apply(params, jnp.concatenate([x, xn], 0))
+        n = obs.shape[0]
+        dphi = both[n:] - both[:n]
+        r = jnp.sum(dphi * z, axis=-1)
+        cst = jnp.minimum(m.eps, jnp.mean((xn - x) ** 2, -1) - jnp.mean(dphi**2, -1))
+        return -jnp.mean(r + lam * cst), (jnp.mean(r), jnp.mean(cst))
+
+    (loss, (r, cst)), grads = jax.value_and_grad(loss_fn, has_aux=True)(s.params)
+    updates, opt = m.tx.update(grads, s.opt, s.params)
+    params = optax.apply_updates(s.params, updates)
+    lam_grad = jax.lax.stop_gradient(cst)  # d/dlog_lambda of log_lambda * mean(cst)
+    lupd, lambda_opt = m.lambda_tx.update(lam_grad, s.lambda_opt, s.log_lambda)
+    log_lambda = optax.apply_updates(s.log_lambda, lupd)
+    new = s.replace(params=params, opt=opt, log_lambda=log_lambda, lambda_opt=lambda_opt)
+    return new, {"phi_loss": loss, "skill_reward": r, "constraint": cst, "lambda": jnp.exp(log_lambda)}

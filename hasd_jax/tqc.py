@@ -1,0 +1,167 @@
+"""SAC + TQC (Kuznetsov et al. 2020) losses and updates, pure functions over a flax struct.
+
+Critic target: pool the N x M target atoms, sort, keep the N*M - k*N smallest, then
+r + gamma * (z - alpha * log pi(a'|s')). Quantile Huber loss with kappa = 1. Entropy temperature
+auto-tuned towards -|A|.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from hasd_jax import networks
+
+
+@struct.dataclass
+class SACState:
+    actor: Any
+    critic: Any
+    target_critic: Any
+    log_alpha: jax.Array
+    actor_opt: Any
+    critic_opt: Any
+    alpha_opt: Any
+
+
+@struct.dataclass
+class SACModules:
+    """Static (non-array) parts: modules and optimisers."""
+
+    actor: Any = struct.field(pytree_node=False)
+    critic: Any = struct.field(pytree_node=False)
+    actor_tx: Any = struct.field(pytree_node=False)
+    critic_tx: Any = struct.field(pytree_node=False)
+    alpha_tx: Any = struct.field(pytree_node=False)
+    target_entropy: float = struct.field(pytree_node=False)
+    keep: int = struct.field(pytree_node=False)  # atoms kept after truncation
+    gamma: float = struct.field(pytree_node=False)
+    tau: float = struct.field(pytree_node=False)
+
+
+def make_sac(cfg, action_size: int) -> SACModules:
+    """Modules and optimisers from a SACConfig."""
+    return SACModules(
+        actor=networks.Actor(tuple(cfg.hidden), action_size),
+        critic=networks.critic_ensemble(cfg.n_critics, cfg.hidden, cfg.n_quantiles),
+        actor_tx=optax.adam(cfg.actor_lr),
+        critic_tx=optax.adam(cfg.critic_lr),
+        alpha_tx=optax.adam(cfg.actor_lr),
+        target_entropy=-float(action_size),
+        keep=cfg.n_critics * cfg.n_quantiles - cfg.drop_per_net * cfg.n_critics,
+        gamma=cfg.gamma,
+        tau=cfg.tau,
+    )
+
+
+def init_sac(m: SACModules, key: jax.Array, obs_dim: int, action_size: int, init_log_alpha: float) -> SACState:
+    k1, k2 = jax.random.split(key)
+    actor = m.actor.init(k1, jnp.zeros((1, obs_dim)))
+    critic = m.critic.init(k2, jnp.zeros((1, obs_dim + action_size)))
+    log_alpha = jnp.asarray(init_log_alpha, jnp.float32)
+    return SACState(
+        actor=actor, critic=critic, target_critic=critic, log_alpha=log_alpha,
+        actor_opt=m.actor_tx.init(actor), critic_opt=m.critic_tx.init(critic), alpha_opt=m.alpha_tx.init(log_alpha),
+    )
+
+
+def act(m: SACModules, actor_params, obs: jax.Array, key: jax.Array | None) -> jax.Array:
+    """Sample an action (key given) or take the mean action (key None, for evaluation)."""
+    mean, log_std = m.actor.apply(actor_params, obs)
+    if key is None:
+        return jnp.tanh(mean)
+    return networks.sample_tanh_normal(key, mean, log_std)[0]
+
+
+def truncated_target(next_atoms: jax.Array, keep: int) -> jax.Array:
+    """(N, B, M) target atoms -> (B, keep): pooled over nets, sorted, the largest dropped."""
+    pooled = jnp.moveaxis(next_atoms, 0, 1).reshape(next_atoms.shape[1], -1)
+    return jnp.sort(pooled, axis=-1)[:, :keep]
+
+
+def quantile_huber_loss(atoms: jax.Array, target: jax.Array) -> jax.Array:
+    """atoms (N, B, M), target (B, K): mean over nets, batch, quantiles and target atoms."""
+    m = atoms.shape[-1]
+    tau = (jnp.arange(m, dtype=jnp.float32) + 0.5) / m
+    delta = target[None, :, None, :] - atoms[..., None]  # (N, B, M, K)
+    abs_d = jnp.abs(delta)
+    huber = jnp.where(abs_d <= 1.0, 0.5 * delta**2, abs_d - 0.5)
+    weight = jnp.abs(tau[None, None, :, None] - (delta < 0).astype(jnp.float32))
+    return jnp.mean(weight * huber)
+
+
+def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, discount, key):
+    """One critic step and a Polyak target step; discount = gamma * (1 - terminal)."""
+    mean, log_std = m.actor.apply(s.actor, next_obs)
+    next_a, next_logp = networks.sample_tanh_normal(key, mean, log_std)
+    next_atoms = m.critic.apply(s.target_critic, jnp.concatenate([next_obs, next_a], -1))
+    alpha = jnp.exp(s.log_alpha)
+    target = truncated_target(next_atoms, m.keep) - alpha * next_logp[:, None]
+    target = jax.lax.stop_gradient(reward[:, None] + discount[:, None] * target)
+
+    def loss_fn(p):
+        atoms = m.critic.apply(p, jnp.concatenate([obs, action], -1))
+        return quantile_huber_loss(atoms, target)
+
+    loss, grads = jax.value_and_grad(loss_fn)(s.critic)
+    updates, critic_opt = m.critic_tx.update(grads, s.critic_opt, s.critic)
+    critic = optax.apply_updates(s.critic, updates)
+    target_critic = optax.incremental_update(critic, s.target_critic, m.tau)
+    return s.replace(critic=critic, critic_opt=critic_opt, target_critic=target_critic), loss
+
+
+def actor_update(m: SACModules, s: SACState, obs, key):
+    """One actor step and one entropy-temperature step."""
+    alpha = jnp.exp(s.log_alpha)
+
+    def loss_fn(p):
+        mean, log_std = m.actor.apply(p, obs)
+        a, logp = networks.sample_tanh_normal(key, mean, log_std)
+        atoms = m.critic.apply(s.critic, jnp.concatenate([obs, a], -1))
+        q = jnp.mean(atoms, axis=(0, 2))
+        return jnp.mean(alpha * logp - q), logp
+
+    (loss, logp), grads = jax.value_and_grad(loss_fn, has_aux=True)(s.actor)
+    updates, actor_opt = m.actor_tx.update(grads, s.actor_opt, s.actor)
+    actor = optax.apply_updates(s.actor, updates)
+
+    ent_gap = jax.lax.stop_gradient(logp + m.target_entropy)
+    a_loss, a_grad = jax.value_and_grad(lambda la: -jnp.mean(la * ent_gap))(s.log_alpha)
+    a_updates, alpha_opt = m.alpha_tx.update(a_grad, s.alpha_opt, s.log_alpha)
+    log_alpha = optax.apply_updates(s.log_alpha, a_updates)
+    return s.replace(actor=actor, actor_opt=actor_opt, log_alpha=log_alpha, alpha_opt=alpha_opt), (loss, -jnp.mean(logp))
+
+
+def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, key: jax.Array,
+                 policy_delay: int) -> tuple[SACState, dict]:
+    """`utd` critic steps, with an actor + temperature step after every `policy_delay`-th.
+
+    batch: obs / action / next_obs with a leading (utd, B) shape; rewards (utd, B). The scan runs
+    over groups of `policy_delay` critic steps, the steps inside a group are unrolled.
+    """
+    utd = rewards.shape[0]
+    groups = utd // policy_delay
+
+    def split(x):
+        return x.reshape((groups, policy_delay) + x.shape[1:])
+
+    xs = ({k: split(batch[k]) for k in ("obs", "action", "next_obs")}, split(rewards),
+          jax.random.split(key, groups * (policy_delay + 1)).reshape(groups, policy_delay + 1, -1))
+
+    def group(s, x):
+        b, r, k = x
+        closses = []
+        for i in range(policy_delay):
+            s, closs = critic_update(m, s, b["obs"][i], b["action"][i], r[i], b["next_obs"][i],
+                                     m.gamma * jnp.ones_like(r[i]), k[i])
+            closses.append(closs)
+        s, (aloss, entropy) = actor_update(m, s, b["obs"][-1], k[-1])
+        return s, {"critic_loss": jnp.mean(jnp.stack(closses)), "actor_loss": aloss, "entropy": entropy}
+
+    s, metrics = jax.lax.scan(group, s, xs)
+    metrics = jax.tree.map(jnp.mean, metrics)
+    metrics["alpha_ent"] = jnp.exp(s.log_alpha)
+    return s, metrics

@@ -1,0 +1,267 @@
+"""One training loop for every method: env step, buffer write, feedback session, phi update and the
+UTD SAC+TQC updates, all inside one jitted `lax.scan`, vmapped over runs (seeds x alpha).
+
+The global step is carried *outside* the vmap, so the branch predicates that depend on it only
+(episode end, feedback session, learning start) stay real `lax.cond`s under vmap instead of being
+turned into selects that would run the expensive branch every step.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from envs_mjx import core as env_core
+from envs_mjx import teachers
+from hasd_jax import preference, replay, tqc
+from hasd_jax.config import TrainConfig
+from hasd_jax.methods import Method, get_method
+from hasd_jax.skills import lsd
+
+
+@struct.dataclass
+class RunState:
+    key: jax.Array
+    env: Any  # env State batched over num_envs
+    z: jax.Array  # (E, z_dim) skill of the current episodes
+    alpha: jax.Array  # (E,) alpha of the current episodes
+    ep_return: jax.Array  # (E,) running ground-truth return
+    ep_cost: jax.Array  # (E,) running hazard steps
+    buf: replay.Replay
+    sac: tqc.SACState
+    phi: lsd.PhiState
+    reward: Any  # preference.RewardState or None
+    run_alpha: jax.Array  # HaSD's fixed alpha for this run
+
+
+def resolve_teacher(name: str, env) -> Any:
+    """The simulated teacher: '' means the env's own ground truth."""
+    if name.startswith("learned:"):
+        from hasd_jax.labeling.learned import load_learned_teacher
+
+        return load_learned_teacher(name.split(":", 1)[1])
+    return teachers.get_teacher(name or env.room.teacher)
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+    """Everything static about a run group; `init` and `chunk` are the pure, jittable parts."""
+
+    cfg: TrainConfig
+    env: Any
+    method: Method
+    sac_m: tqc.SACModules
+    phi_m: lsd.PhiModules
+    rew_m: Any
+    obs_dim: int
+    act_dim: int
+    horizon: int
+    feedback_steps: tuple[int, ...]  # scan steps at which a session runs
+    update_start: int  # first scan step with gradient updates
+    random_until: int  # scan steps with uniform random actions
+
+    # -------------------------------------------------------------------------------------
+    def policy_obs(self, obs: jax.Array, z: jax.Array, alpha: jax.Array) -> jax.Array:
+        parts = [obs, z]
+        if self.method.alpha_input:
+            parts.append(alpha[..., None])
+        return jnp.concatenate(parts, -1)
+
+    @property
+    def policy_obs_dim(self) -> int:
+        return self.obs_dim + self.cfg.skill.z_dim + int(self.method.alpha_input)
+
+    def _draw_episode(self, key: jax.Array, run_alpha: jax.Array):
+        E = self.cfg.num_envs
+        kz, ka, kr = jax.random.split(key, 3)
+        z = jax.random.normal(kz, (E, self.cfg.skill.z_dim))
+        if self.method.alpha_sampled:
+            alpha = jax.random.choice(ka, jnp.asarray(self.cfg.alpha_set, jnp.float32), (E,))
+        else:
+            alpha = jnp.full((E,), run_alpha, jnp.float32)
+        env_state = jax.vmap(self.env.reset)(jax.random.split(kr, E))
+        return z, alpha, env_state
+
+    def init(self, key: jax.Array, run_alpha: jax.Array) -> RunState:
+        """A fresh run (vmap this over keys and alphas for a sweep)."""
+        cfg = self.cfg
+        k_ep, k_sac, k_phi, k_rew, key = jax.random.split(key, 5)
+        z, alpha, env_state = self._draw_episode(k_ep, run_alpha)
+        feat_shapes = {k: tuple(np.shape(env_state.info[k])[1:]) for k in self.env.feature_keys}
+        buf = replay.init_replay(math.ceil(cfg.buffer_size / self.horizon), self.horizon, self.obs_dim,
+                                 self.act_dim, cfg.skill.z_dim, feat_shapes, cfg.num_envs)
+        buf = replay.start_episodes(buf, env_state.obs, z, alpha)
+        sac = tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, cfg.sac.init_log_alpha)
+        phi = lsd.init_phi(self.phi_m, k_phi, cfg.skill.dual_lambda0)
+        reward = (preference.init_reward(self.rew_m, k_rew, self.obs_dim + self.act_dim)
+                  if self.method.reward_model else None)
+        zeros = jnp.zeros((cfg.num_envs,))
+        return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
+                        sac=sac, phi=phi, reward=reward, run_alpha=jnp.asarray(run_alpha, jnp.float32))
+
+    # -------------------------------------------------------------------------------------
+    def reward_parts(self, rs: RunState, batch: dict) -> dict:
+        """Every reward term a method may combine, computed at sample time from current modules."""
+        shape = batch["obs"].shape[:-1]
+        flat = lambda x: x.reshape((-1, x.shape[-1]))  # noqa: E731
+        parts = {}
+        if self.method.phi:
+            parts["dsd"] = lsd.skill_reward(self.phi_m, rs.phi.params, flat(batch["obs"]), flat(batch["next_obs"]),
+                                            flat(batch["z"])).reshape(shape)
+        if self.method.reward_model:
+            x = jnp.concatenate([batch["obs"], batch["action"]], -1)
+            parts["pref"] = preference.predict(self.rew_m, rs.reward.params, x)
+        return parts
+
+    def _update(self, rs: RunState, key: jax.Array):
+        cfg = self.cfg
+        k_batch, k_sac, key = jax.random.split(key, 3)
+        batch = replay.sample_transitions(rs.buf, k_batch, (cfg.sac.utd, cfg.sac.batch_size))
+        metrics = {}
+        phi = rs.phi
+        if self.method.phi:
+            for i in range(cfg.skill.phi_updates):
+                j = i % cfg.sac.utd
+                phi, pm = lsd.phi_update(self.phi_m, phi, batch["obs"][j], batch["next_obs"][j], batch["z"][j])
+            metrics.update(pm)
+        rs = rs.replace(phi=phi)
+        parts = self.reward_parts(rs, batch)
+        alpha = batch["alpha"] if self.method.alpha_sampled else jnp.broadcast_to(rs.run_alpha, batch["alpha"].shape)
+        if self.method.reward_model:
+            alpha = jnp.where(rs.reward.sessions > 0, alpha, 0.0)  # alpha = 0 until tau
+            metrics["pref_reward"] = jnp.mean(parts["pref"])
+        r = self.method.compose(parts, alpha)
+        sac_batch = {
+            "obs": self.policy_obs(batch["obs"], batch["z"], batch["alpha"]),
+            "next_obs": self.policy_obs(batch["next_obs"], batch["z"], batch["alpha"]),
+            "action": batch["action"],
+        }
+        sac, sm = tqc.update_block(self.sac_m, rs.sac, sac_batch, r, k_sac, cfg.sac.policy_delay)
+        metrics.update(sm)
+        metrics["policy_reward"] = jnp.mean(r)
+        return (sac, phi), metrics
+
+    def _no_update(self, rs: RunState, key: jax.Array):
+        shapes = jax.eval_shape(self._update, rs, key)[1]
+        return (rs.sac, rs.phi), jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
+
+    def step(self, rs: RunState, step: jax.Array):
+        """One env step of one run; `step` is the (unbatched) scan step."""
+        cfg = self.cfg
+        E = cfg.num_envs
+        t = step % self.horizon
+        key, k_act, k_rand, k_ep, k_fb, k_upd = jax.random.split(rs.key, 6)
+        pobs = self.policy_obs(rs.env.obs, rs.z, rs.alpha)
+        a_pol = tqc.act(self.sac_m, rs.sac.actor, pobs, k_act)
+        a_rand = jax.random.uniform(k_rand, (E, self.act_dim), minval=-1.0, maxval=1.0)
+        action = jnp.where(step < self.random_until, a_rand, a_pol)
+        env_state = jax.vmap(self.env.step)(rs.env, action)
+        feats = {k: env_state.info[k] for k in self.env.feature_keys}
+        buf = replay.add_step(rs.buf, t, action, env_state.obs, feats)
+        rs = rs.replace(key=key, env=env_state, buf=buf, ep_return=rs.ep_return + env_state.reward,
+                        ep_cost=rs.ep_cost + env_state.info["cost"])
+        # Episode turn-over: only the small new-episode draw sits in a cond; the buffer writes are
+        # masked scatters (a buffer passed through a cond is copied every step).
+        last = t == self.horizon - 1
+        z, alpha, env_state = jax.lax.cond(last, lambda k: self._draw_episode(k, rs.run_alpha),
+                                           lambda k: (rs.z, rs.alpha, rs.env), k_ep)
+        buf = replay.maybe_turn_over(rs.buf, last, rs.ep_return, env_state.obs, z, alpha)
+        nan = jnp.full((), jnp.nan)
+        ep_metrics = {"episode_return": jnp.where(last, jnp.mean(rs.ep_return), nan),
+                      "episode_cost": jnp.where(last, jnp.mean(rs.ep_cost), nan)}
+        keep = jnp.where(last, 0.0, 1.0)
+        rs = rs.replace(env=env_state, z=z, alpha=alpha, buf=buf, ep_return=rs.ep_return * keep,
+                        ep_cost=rs.ep_cost * keep)
+        if self.method.reward_model:
+            is_fb = jnp.any(step == jnp.asarray(self.feedback_steps, jnp.int32))
+            reward = jax.lax.cond(is_fb, lambda r: preference.feedback_session(self.rew_m, r, rs.buf, k_fb),
+                                  lambda r: r, rs.reward)
+            rs = rs.replace(reward=reward)
+        (sac, phi), upd_metrics = jax.lax.cond(step >= self.update_start, self._update, self._no_update, rs, k_upd)
+        rs = rs.replace(sac=sac, phi=phi)
+        return rs, {**ep_metrics, **upd_metrics}
+
+    def chunk(self, states: RunState, step0: jax.Array, length: int):
+        """`length` scan steps of every run (states batched over runs)."""
+
+        def body(carry, _):
+            states, step = carry
+            states, metrics = jax.vmap(self.step, in_axes=(0, None))(states, step)
+            return (states, step + 1), metrics
+
+        (states, _), metrics = jax.lax.scan(body, (states, jnp.asarray(step0, jnp.int32)), None, length=length)
+        return states, metrics
+
+    def init_runs(self, keys: jax.Array, alphas: jax.Array) -> RunState:
+        return jax.vmap(self.init)(keys, alphas)
+
+    def jitted(self):
+        """(init_runs, chunk) compiled; chunk donates the states so the buffer is updated in place."""
+        return jax.jit(self.init_runs), jax.jit(self.chunk, static_argnums=2, donate_argnums=0)
+
+
+def make_trainer(cfg: TrainConfig) -> Trainer:
+    env = env_core.make(cfg.env)
+    method = get_method(cfg.method)
+    E = cfg.num_envs
+    horizon = int(env.episode_length)
+    obs_dim, act_dim = int(env.observation_size), int(env.action_size)
+    sac_m = tqc.make_sac(cfg.sac, act_dim)
+    phi_m = lsd.make_phi(cfg.skill, obs_dim, getattr(env, "phi_mask", None))
+    rew_m = None
+    fb = ()
+    if method.reward_model:
+        rew_m = preference.make_reward(cfg.feedback, resolve_teacher(cfg.feedback.teacher, env))
+        f = cfg.feedback
+        # A session runs at the first scan step whose env steps reach start + k * frequency.
+        fb = tuple(int(math.ceil((f.start + k * f.frequency) / E)) for k in range(f.sessions))
+    random_until = int(math.ceil(cfg.sac.learning_starts / E))
+    update_start = max(random_until, horizon)  # at least one complete episode in the buffer
+    return Trainer(cfg=cfg, env=env, method=method, sac_m=sac_m, phi_m=phi_m, rew_m=rew_m, obs_dim=obs_dim,
+                   act_dim=act_dim, horizon=horizon, feedback_steps=fb, update_start=update_start,
+                   random_until=random_until)
+
+
+def run_table(cfg: TrainConfig) -> list[dict]:
+    """The runs of a group, in vmap order: alpha-major, then seed."""
+    return [{"seed": cfg.seed + s, "alpha": float(a)} for a in cfg.run_alphas for s in range(cfg.seeds)]
+
+
+def run_keys_and_alphas(cfg: TrainConfig) -> tuple[jax.Array, jax.Array]:
+    table = run_table(cfg)
+    keys = jnp.stack([jax.random.PRNGKey(r["seed"]) for r in table])
+    alphas = jnp.asarray([r["alpha"] for r in table], jnp.float32)
+    return keys, alphas
+
+
+def train(cfg: TrainConfig, progress: bool = False) -> tuple[Trainer, RunState, list[dict]]:
+    """Train a whole run group in memory (no files); returns the trainer, final states, chunk metrics."""
+    trainer = make_trainer(cfg)
+    init, chunk = trainer.jitted()
+    states = init(*run_keys_and_alphas(cfg))
+    total, size = cfg.scan_steps, max(1, cfg.chunk // cfg.num_envs)
+    logs, step = [], 0
+    while step < total:
+        n = min(size, total - step)
+        states, m = chunk(states, step, n)
+        step += n
+        logs.append(summarise(m, step * cfg.num_envs))
+    return trainer, states, logs
+
+
+def summarise(metrics: dict, env_steps: int) -> dict:
+    """Chunk metrics (length, runs) -> per-run means, NaN-aware (NaN = 'not this step')."""
+    out = {"step": env_steps}
+    for k, v in metrics.items():
+        v = np.asarray(v, np.float64)
+        with np.errstate(all="ignore"):
+            cnt = np.sum(~np.isnan(v), axis=0)
+            mean = np.where(cnt > 0, np.nansum(v, axis=0) / np.maximum(cnt, 1), np.nan)
+        out[k] = mean.tolist()
+    return out
