@@ -1,0 +1,148 @@
+"""`python -m hasd_jax {train,eval,bench}`; the Makefile calls these.
+
+Bad input ends with one line on stderr (`error: ...`) and exit code 2; a run stopped by the NaN guard
+exits with 3. Nothing is written before the config has been validated.
+"""
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+import os
+import sys
+from typing import Optional
+
+import tyro
+
+from hasd_jax.config import ConfigError, make_config
+
+
+@dataclasses.dataclass
+class Train:
+    """Train a group of runs (seeds x alphas, vmapped in one process), then evaluate them."""
+
+    env: str = "nav2d"
+    method: str = "hasd"
+    preset: str = "quick"
+    seeds: int = 1
+    seed: int = 0
+    alphas: Optional[str] = None  # comma-separated, e.g. "0,0.1,0.2,0.5,1" (HaSD: one run each)
+    steps: Optional[int] = None
+    num_envs: Optional[int] = None
+    teacher: Optional[str] = None
+    out: str = "runs"
+    name: Optional[str] = None
+    resume: Optional[str] = None  # a run directory to continue from its last checkpoint
+    overwrite: bool = False
+    no_eval: bool = False
+    no_progress: bool = False
+    set: tuple[str, ...] = ()  # extra overrides: sac.utd=4 feedback.queries=64 ...
+
+
+@dataclasses.dataclass
+class Eval:
+    """Re-evaluate a run directory from its last checkpoint (rollouts, metrics, plots)."""
+
+    run: str
+    alphas: Optional[str] = None  # alpha-HaSD: evaluate at these alphas instead of the training set
+
+
+@dataclasses.dataclass
+class Bench:
+    """Throughput of the full training step beside a bare TQC update loop (see experiments/bench.py)."""
+
+    env: str = "nav2d"
+    runs: str = "1"
+    steps: int = 2000
+    out: Optional[str] = None
+
+
+def parse_floats(text: str | None, what: str) -> tuple[float, ...] | None:
+    if text is None or text == "":
+        return None
+    try:
+        return tuple(float(x) for x in str(text).replace(" ", ",").split(",") if x != "")
+    except ValueError:
+        raise ConfigError(f"{what} must be comma-separated numbers, got {text!r}") from None
+
+
+def parse_overrides(items: tuple[str, ...]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like group.name=value")
+        k, v = item.split("=", 1)
+        try:
+            out[k] = ast.literal_eval(v)
+        except (ValueError, SyntaxError):
+            out[k] = v
+    return out
+
+
+def cmd_train(a: Train) -> int:
+    from hasd_jax import runner
+
+    if a.resume:
+        cfg, _ = runner.load_group(a.resume)
+        trainer, states = runner.train_group(a.resume, resume=True, progress=not a.no_progress)
+        group = a.resume
+    else:
+        overrides = parse_overrides(a.set)
+        alphas = parse_floats(a.alphas, "alphas")
+        if alphas is not None:
+            overrides["alphas"] = alphas
+        if a.teacher:
+            overrides["feedback.teacher"] = a.teacher
+        cfg = make_config(a.env, a.method, a.preset, seeds=a.seeds, seed=a.seed, steps=a.steps,
+                          num_envs=a.num_envs, **overrides)
+        group = runner.create_group(cfg, a.out, a.name, overwrite=a.overwrite)
+        print(f"run directory: {group}", flush=True)
+        trainer, states = runner.train_group(group, progress=not a.no_progress)
+    if not a.no_eval:
+        results = runner.evaluate_group(group, trainer, states)
+        for name, m in results.items():
+            print(json.dumps({"run": name, **{k: m[k] for k in ("coverage", "coverage_norm", "alignment",
+                                                                "alignment_norm", "hazard_rate")}}))
+    print(f"done: {group}")
+    return 0
+
+
+def cmd_eval(a: Eval) -> int:
+    from hasd_jax import runner
+
+    results = runner.evaluate_group(a.run, alphas=parse_floats(a.alphas, "alphas"))
+    for name, m in results.items():
+        print(json.dumps({"run": name, **{k: m[k] for k in ("coverage", "coverage_norm", "alignment",
+                                                            "alignment_norm", "hazard_rate")}}))
+    return 0
+
+
+def cmd_bench(a: Bench) -> int:
+    from experiments import bench
+
+    runs = [int(x) for x in a.runs.split(",")]
+    bench.main(env=a.env, runs=runs, steps=a.steps, out=a.out)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hasd_jax.runner import RunFailed
+
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        cmd = tyro.extras.subcommand_cli_from_dict({"train": Train, "eval": Eval, "bench": Bench}, args=argv)
+        handler = {Train: cmd_train, Eval: cmd_eval, Bench: cmd_bench}[type(cmd)]
+        return handler(cmd)
+    except (ConfigError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except RunFailed as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("interrupted; resume with --resume RUN_DIR", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,292 @@
+"""Run directories, chunked training with checkpoints and resume, the NaN guard, evaluation.
+
+    runs/<env>/<method>/<name>/           one invocation: a vmapped group of runs (seeds x alpha)
+      config.json                          resolved config, versions, device, the run table
+      checkpoints/                         orbax, the whole vmapped state (buffer, dataset, key ...)
+      <run>/config.json                    this run's config (its seed and alpha)
+      <run>/metrics.jsonl                  one line per chunk
+      <run>/eval/rollouts.npz, metrics.json
+      <run>/plots/skills.png, curves.png
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import json
+import os
+import shutil
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hasd_jax import evaluate, plots
+from hasd_jax.config import ConfigError, FeedbackConfig, SACConfig, SkillConfig, TrainConfig, validate
+from hasd_jax.train import Trainer, make_trainer, run_keys_and_alphas, run_table, summarise
+
+
+class RunFailed(RuntimeError):
+    """Training stopped on a non-finite value; the message names the module."""
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    """Inverse of TrainConfig.to_dict (tuples restored), validated."""
+    d = dict(d)
+    for key, cls in (("sac", SACConfig), ("skill", SkillConfig), ("feedback", FeedbackConfig)):
+        sub = {k: tuple(v) if isinstance(v, list) else v for k, v in d.get(key, {}).items()}
+        d[key] = cls(**sub)
+    d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    cfg = TrainConfig(**{k: v for k, v in d.items() if k in names})
+    validate(cfg)
+    return cfg
+
+
+def run_name(cfg: TrainConfig, r: dict) -> str:
+    return f"s{r['seed']}" + (f"_a{r['alpha']:g}" if cfg.method == "hasd" else "")
+
+
+def _versions() -> dict:
+    import flax
+    import optax
+
+    return {"jax": jax.__version__, "flax": flax.__version__, "optax": optax.__version__,
+            "device": str(jax.devices()[0]), "backend": jax.default_backend()}
+
+
+def create_group(cfg: TrainConfig, out: str, name: str | None, overwrite: bool = False) -> str:
+    """Make the run directory (refusing to overwrite unless told) and write the configs."""
+    name = name or dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    group = os.path.join(out, cfg.env, cfg.method, name)
+    if os.path.exists(group):
+        if not overwrite:
+            raise ConfigError(f"run directory {group} exists; pass --resume to continue it or --overwrite to replace it")
+        shutil.rmtree(group)
+    os.makedirs(group)
+    table = run_table(cfg)
+    evaluate.write_json(os.path.join(group, "config.json"),
+                        {"config": cfg.to_dict(), "runs": [dict(r, name=run_name(cfg, r)) for r in table],
+                         "versions": _versions()})
+    for r in table:
+        d = os.path.join(group, run_name(cfg, r))
+        os.makedirs(d)
+        evaluate.write_json(os.path.join(d, "config.json"), {"config": cfg.to_dict(), **r})
+    return group
+
+
+def load_group(group: str) -> tuple[TrainConfig, list[dict]]:
+    path = os.path.join(group, "config.json")
+    if not os.path.isfile(path):
+        raise ConfigError(f"no run directory at {group} (missing config.json)")
+    try:
+        with open(path) as f:
+            meta = json.load(f)
+        return config_from_dict(meta["config"]), meta["runs"]
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ConfigError(f"corrupt config.json in {group}: {type(e).__name__}: {e}") from None
+
+
+# -----------------------------------------------------------------------------------------
+# Checkpoints
+def _manager(group: str):
+    import orbax.checkpoint as ocp
+
+    return ocp.CheckpointManager(os.path.abspath(os.path.join(group, "checkpoints")),
+                                 options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True))
+
+
+def save_checkpoint(group: str, step: int, states: Any) -> None:
+    """Orbax writes to a temporary folder and renames it when complete, so a kill never leaves a
+    partial checkpoint that looks finished."""
+    import orbax.checkpoint as ocp
+
+    mngr = _manager(group)
+    mngr.save(step, args=ocp.args.StandardSave(states))
+    mngr.wait_until_finished()
+    mngr.close()
+
+
+def restore_checkpoint(group: str, abstract: Any) -> tuple[int, Any] | None:
+    import orbax.checkpoint as ocp
+
+    if not os.path.isdir(os.path.join(group, "checkpoints")):
+        return None
+    mngr = _manager(group)
+    step = mngr.latest_step()
+    if step is None:
+        mngr.close()
+        return None
+    try:
+        states = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+    except Exception as e:
+        raise ConfigError(f"broken checkpoint {group}/checkpoints/{step}: {type(e).__name__}") from None
+    finally:
+        mngr.close()
+    return int(step), states
+
+
+# -----------------------------------------------------------------------------------------
+def _finite_report(states, log: dict) -> str | None:
+    """Name the first module with a non-finite parameter or loss, or None.
+
+    A NaN loss makes its gradients and so its parameters NaN, so checking parameters catches it
+    even though chunk means skip NaN entries (NaN marks steps without an update).
+    """
+    modules = [("critic", "critic_loss", states.sac.critic), ("actor", "actor_loss", states.sac.actor),
+               ("phi", "phi_loss", states.phi.params)]
+    if states.reward is not None:
+        modules.append(("reward model", None, states.reward.params))
+    for name, loss_key, params in modules:
+        if loss_key is not None and np.any(np.isinf(np.asarray(log.get(loss_key, []), np.float64))):
+            return f"{name} loss is not finite"
+        if not all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(params)):
+            return f"{name} parameters are not finite"
+    return None
+
+
+def _append_jsonl(path: str, obj: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(obj) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _truncate_jsonl(path: str, last_step: int) -> None:
+    """Drop lines logged after the checkpoint being resumed (they are recomputed identically)."""
+    if not os.path.exists(path):
+        return
+    keep = []
+    with open(path) as f:
+        for line in f:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut by a kill
+            if rec.get("step", 0) <= last_step and "status" not in rec:
+                keep.append(line if line.endswith("\n") else line + "\n")
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.writelines(keep)
+    os.replace(tmp, path)
+
+
+def train_group(group: str, resume: bool = False, progress: bool = True, stop_after_chunks: int | None = None) -> Any:
+    """Train (or continue) every run of a group directory, chunk by chunk."""
+    cfg, runs = load_group(group)
+    trainer = make_trainer(cfg)
+    init, chunk = trainer.jitted()
+    keys, alphas = run_keys_and_alphas(cfg)
+    step = 0
+    states = None
+    if resume:
+        abstract = jax.eval_shape(init, keys, alphas)
+        restored = restore_checkpoint(group, abstract)
+        if restored is not None:
+            step, states = restored
+            step //= cfg.num_envs
+            for r in runs:
+                _truncate_jsonl(os.path.join(group, r["name"], "metrics.jsonl"), step * cfg.num_envs)
+    if states is None:
+        states = init(keys, alphas)
+    total, size = cfg.scan_steps, max(1, cfg.chunk // cfg.num_envs)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total * cfg.num_envs, initial=step * cfg.num_envs, unit="step", dynamic_ncols=True,
+                   desc=f"{cfg.env}/{cfg.method} x{len(runs)}")
+    chunks = 0
+    while step < total:
+        n = min(size, total - step)
+        t0 = time.time()
+        states, m = chunk(states, step, n)
+        jax.block_until_ready(states)
+        elapsed = time.time() - t0
+        step += n
+        log = summarise(m, step * cfg.num_envs)
+        bad = _finite_report(states, log)
+        if bad is not None:
+            for r in runs:
+                _append_jsonl(os.path.join(group, r["name"], "metrics.jsonl"),
+                              {"step": step * cfg.num_envs, "status": "failed", "reason": bad})
+            raise RunFailed(f"training stopped at step {step * cfg.num_envs}: {bad}; last good checkpoint kept in {group}/checkpoints")
+        if chunks % cfg.checkpoint_every == 0 or step >= total:
+            save_checkpoint(group, step * cfg.num_envs, states)
+        sps = n * cfg.num_envs / elapsed
+        reward_state = states.reward
+        for i, r in enumerate(runs):
+            rec = {k: (v[i] if isinstance(v, list) else v) for k, v in log.items()}
+            rec["sps"] = sps
+            if reward_state is not None:
+                rec["reward_sessions"] = int(reward_state.sessions[i])
+                rec["reward_accuracy"] = float(reward_state.accuracy[i])
+                rec["reward_labels"] = int(reward_state.data.valid[i].sum())
+            _append_jsonl(os.path.join(group, r["name"], "metrics.jsonl"), rec)
+        if bar is not None:
+            bar.update(n * cfg.num_envs)
+            bar.set_postfix(sps=f"{sps:,.0f}")
+        chunks += 1
+        if stop_after_chunks is not None and chunks >= stop_after_chunks:
+            break
+    if bar is not None:
+        bar.close()
+    return trainer, states
+
+
+def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = None,
+                   alphas: tuple[float, ...] | None = None) -> dict[str, dict]:
+    """Roll out each run's skills, write eval/ and plots/; returns {run name: metrics}."""
+    cfg, runs = load_group(group)
+    if trainer is None:
+        trainer = make_trainer(cfg)
+    if states is None:
+        init, _ = trainer.jitted()
+        abstract = jax.eval_shape(init, *run_keys_and_alphas(cfg))
+        restored = restore_checkpoint(group, abstract)
+        if restored is None:
+            raise ConfigError(f"no checkpoint in {group}/checkpoints to evaluate")
+        states = restored[1]
+    eval_alphas = alphas if alphas is not None else (tuple(cfg.alpha_set) if trainer.method.alpha_input else None)
+    results = {}
+    for i, r in enumerate(runs):
+        actor = jax.tree.map(lambda x: x[i], states.sac.actor)
+        key = jax.random.PRNGKey(10_000 + r["seed"])
+        run_dir = os.path.join(group, r["name"])
+        os.makedirs(os.path.join(run_dir, "eval"), exist_ok=True)
+        if eval_alphas is None:
+            parts = [(None, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=r["alpha"]))]
+        else:
+            parts = [(a, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=a)) for a in eval_alphas]
+        merged = {k: np.concatenate([p[k] for _, p in parts], 0) for k in parts[0][1]}
+        evaluate.save_rollouts(os.path.join(run_dir, "eval", "rollouts.npz"), merged)
+        metrics = evaluate.metrics_from_rollouts(merged, trainer.env.room)
+        if eval_alphas is not None:
+            metrics["per_alpha"] = {f"{a:g}": evaluate.metrics_from_rollouts(p, trainer.env.room) for a, p in parts}
+        metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], "alpha": r["alpha"],
+                        "steps": cfg.steps})
+        evaluate.write_json(os.path.join(run_dir, "eval", "metrics.json"), metrics)
+        titles = [(f"{cfg.method} alpha={a:g}" if a is not None else f"{cfg.method}") for a, _ in parts]
+        box = [p["box_xy"] for _, p in parts] if "box_xy" in merged else None
+        plots.skills_figure(os.path.join(run_dir, "plots", "skills.png"),
+                            [(t, p["agent_xy"], p["z"]) for t, (_, p) in zip(titles, parts)], trainer.env.room, box)
+        logs = _read_jsonl(os.path.join(run_dir, "metrics.jsonl"))
+        plots.curves_figure(os.path.join(run_dir, "plots", "curves.png"), logs)
+        results[r["name"]] = metrics
+    return results
+
+
+def _read_jsonl(path: str) -> list[dict]:
+    if not os.path.exists(path):
+        return []
+    out = []
+    with open(path) as f:
+        for line in f:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if "status" not in rec:
+                out.append(rec)
+    return out
