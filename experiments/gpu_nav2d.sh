@@ -4,7 +4,7 @@
 # Usage on the device machine: TRAIN_SECONDS=300 SEEDS=1 bash experiments/gpu_nav2d.sh
 set -uo pipefail
 OUT=${OUT:-out}; mkdir -p "$OUT"
-pip install -q --no-deps --no-index .whl/*.whl 2>&1 | tail -2
+python -m pip install -q --no-deps --no-index .whl/*.whl 2>&1 | grep -v "Running pip as" | tail -3
 export PYTHONPATH=$PWD PYTHONUNBUFFERED=1 PYTHONWARNINGS=ignore
 nvidia-smi -L
 python -c "import jax, flax, optax, orbax.checkpoint, brax, mujoco; print('jax', jax.__version__, jax.devices())"

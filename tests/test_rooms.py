@@ -227,7 +227,7 @@ def test_point_pushes_the_box():
     s0 = env.state_at(_point_qpos(env, -0.6, 0.0))  # west of the box, facing it
     states = _rollout("push_room_point", np.tile([1.0, 0.0], (60, 1)), s0)
     box = np.asarray(states[-1].info["box"])
-    assert box[0] > 0.05 and abs(box[1]) < 0.05  # pushed east
+    assert box[0] > 0.3 and abs(box[1]) < 0.2  # pushed east
     assert float(states[-1].info["pos"][0]) < box[0]  # the agent stays behind it
     moving = [float(teachers._norm(s.info["box"] - s.info["prev_box"])) >= teachers.PUSH_ALPHA_BB for s in states]
     assert any(moving)  # the from-box term of the teacher fires
