@@ -2,12 +2,15 @@
 
 Compiling an MJX step is the cost here (10-60 s per robot and room on a 2-core CPU), so each env's
 `step` is jitted once (`_env`) and shared by every test of that env; reset is a host-built constant
-and compiles nothing.
+and compiles nothing. Every env is built (so MJX accepts its collision pairs) and reset in every run;
+the random rollouts of the three costliest compiles (Push-Room with Racecar, Doggo, Ant: RK4 or many
+geoms against the box) run only with HASD_TEST_ALL_ROOMS=1, to keep this file near 4 minutes.
 """
 from __future__ import annotations
 
 import functools
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -20,6 +23,17 @@ from envs_mjx.rooms import lidar, room
 
 ROBOTS = room.ROBOTS
 ENVS = [f"{r}_{robot}" for r in ("hazard_room", "push_room") for robot in ROBOTS]
+HEAVY = {"push_room_racecar", "push_room_doggo", "push_room_ant"}
+ROLLOUT_ENVS = [
+    pytest.param(
+        n,
+        marks=pytest.mark.skipif(
+            n in HEAVY and os.environ.get("HASD_TEST_ALL_ROOMS") != "1",
+            reason="costly MJX compile; set HASD_TEST_ALL_ROOMS=1",
+        ),
+    )
+    for n in ENVS
+]
 INTERNAL_DIMS = {"point": 12, "car": 24, "racecar": 12, "doggo": 56, "ant": 36}
 
 
@@ -78,6 +92,14 @@ def test_lidar_by_hand():
     np.testing.assert_allclose(out, expected, atol=1e-6)
     # beyond max_dist: nothing
     assert np.all(np.asarray(lidar.pseudo_lidar(jnp.zeros(3), eye, jnp.array([[3.5, 0.0, 0.0]]))) == 0)
+
+
+def test_lidar_bearing_just_below_two_pi():
+    # float32 rounds this bearing to 2 pi; it must stay in bin 15 with its alias in bin 0
+    out = np.asarray(lidar.pseudo_lidar(jnp.zeros(3), jnp.eye(3), jnp.array([[1.0, -1e-8, 0.0]])))
+    assert out.max() <= 1.0
+    np.testing.assert_allclose(out[[15, 0]], [2 / 3, 2 / 3], atol=1e-6)
+    assert np.all(out[1:15] == 0.0)
 
 
 def test_lidar_is_egocentric_and_takes_the_max():
@@ -160,7 +182,7 @@ def test_first_lidar_reading_sees_the_hazards():
 # physics: a short random rollout per robot and room (one compile each)
 
 
-@pytest.mark.parametrize("name", ENVS)
+@pytest.mark.parametrize("name", ROLLOUT_ENVS)
 def test_random_rollout_is_finite(name):
     env, _ = _env(name)
     steps = 2 if any(r in name for r in ("doggo", "ant", "racecar")) else 4
@@ -232,9 +254,10 @@ def test_point_pushes_the_box():
     moving = [float(teachers._norm(s.info["box"] - s.info["prev_box"])) >= teachers.PUSH_ALPHA_BB for s in states]
     assert any(moving)  # the from-box term of the teacher fires
     np.testing.assert_allclose(states[-1].info["box_start"], [0.0, 0.0], atol=1e-6)
-    # lidar on the box: straight ahead of the agent (bin 0 / alias bin 15), nothing behind
+    # lidar on the box: ahead of the agent (bins 14..1), nothing behind
     lid = np.asarray(states[-1].obs[-16:])
-    assert lid[0] > 0.8 and lid[8] == 0.0
+    assert lid.max() > 0.8 and int(np.argmax(lid)) in (14, 15, 0, 1)
+    assert np.all(lid[4:12] == 0.0) and np.all(lid <= 1.0)
 
 
 def test_box_rests_without_contact():

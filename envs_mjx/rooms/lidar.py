@@ -29,12 +29,14 @@ def pseudo_lidar(
     dist = jnp.sqrt(jnp.sum(ego**2, axis=-1))
     angle = jnp.mod(jnp.arctan2(ego[:, 1], ego[:, 0]), 2 * jnp.pi)
     bin_size = 2 * jnp.pi / num_bins
-    b = jnp.floor(angle / bin_size).astype(jnp.int32) % num_bins  # angle == 2 pi rounds to bin 0
+    # float32 rounds a bearing just below 2 pi up to 2 pi: keep it in the last bin (frac = 1), as
+    # float64 Safety-Gymnasium would, instead of wrapping to bin 0 with frac = num_bins.
+    b = jnp.minimum(jnp.floor(angle / bin_size).astype(jnp.int32), num_bins - 1)
     s = jnp.maximum(0.0, max_dist - dist) / max_dist
     bins = jnp.arange(num_bins)
     vals = jnp.where(bins[None, :] == b[:, None], s[:, None], 0.0)  # (K, num_bins)
     if alias:
-        frac = (angle - b * bin_size) / bin_size
+        frac = jnp.clip((angle - b * bin_size) / bin_size, 0.0, 1.0)
         plus = jnp.where(bins[None, :] == ((b + 1) % num_bins)[:, None], (frac * s)[:, None], 0.0)
         minus = jnp.where(bins[None, :] == ((b - 1) % num_bins)[:, None], ((1 - frac) * s)[:, None], 0.0)
         vals = jnp.maximum(vals, jnp.maximum(plus, minus))
