@@ -32,7 +32,7 @@ def export_labels(label_dir: str, out: str) -> int:
         else:
             for r in rows:
                 xy = qs.seg_xy[r["qid"]]
-                line = dict(r, env=qs.meta.get("env"), left_xy=xy[0].round(5).tolist(), right_xy=xy[1].round(5).tolist())
+                line = dict(r, env=qs.meta.get("env"), left_xy=xy[0].tolist(), right_xy=xy[1].tolist())
                 f.write(json.dumps(line) + "\n")
     os.replace(tmp, out)
     return len(rows)

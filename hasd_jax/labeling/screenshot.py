@@ -20,7 +20,7 @@ def launch(playwright, executable: str = CHROMIUM):
 def screenshot(run_dir: str, out: str, label_dir: str | None = None, chromium: str = CHROMIUM,
                answers: int = 3) -> None:
     """Serve the run (into a scratch labeling folder unless given), answer a few pairs, shoot."""
-    from playwright.sync_api import sync_playwright
+    from playwright.sync_api import expect, sync_playwright
 
     from hasd_jax.labeling.server import make_app, start_in_thread
 
@@ -36,8 +36,8 @@ def screenshot(run_dir: str, out: str, label_dir: str | None = None, chromium: s
             for i in range(answers):
                 page.keyboard.press("ArrowLeft" if i % 2 else "ArrowRight")
                 page.wait_for_selector(f"body[data-qid='{i + 1}']")
-            page.wait_for_function("document.getElementById('img-right').complete && "
-                                   "document.getElementById('img-right').naturalWidth > 0")
+            for side in ("left", "right"):  # images loaded (the page's CSP forbids eval-based waits)
+                expect(page.locator(f"#img-{side}")).to_have_js_property("naturalWidth", 320)
             os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
             page.screenshot(path=out, full_page=True)
             browser.close()

@@ -41,6 +41,9 @@ LOOPBACK = ("127.0.0.1", "localhost", "::1")
 CSP = "default-src 'self'; img-src 'self'; style-src 'self'; script-src 'self'; frame-ancestors 'none'"
 
 
+_GONE = (BrokenPipeError, ConnectionResetError, ConnectionAbortedError, TimeoutError)
+
+
 class RequestError(Exception):
     """Turned into a JSON error response with this status."""
 
@@ -146,15 +149,18 @@ class Handler(BaseHTTPRequestHandler):
             self._check_host()
             fn()
         except RequestError as e:
-            self._json(e.status, {"error": str(e)})
-        except (BrokenPipeError, ConnectionResetError):
-            pass
+            self._reply_error(e.status, str(e))
+        except _GONE:
+            self.close_connection = True
         except Exception as e:  # a bug must not take the server down
             sys.stderr.write(f"labeling: internal error on {self.command} {self.path!r}: {type(e).__name__}: {e}\n")
-            try:
-                self._json(500, {"error": "internal error"})
-            except OSError:
-                pass
+            self._reply_error(500, "internal error")
+
+    def _reply_error(self, status: int, message: str) -> None:
+        try:
+            self._json(status, {"error": message})
+        except _GONE:  # the client left before reading its answer
+            self.close_connection = True
 
     def _check_host(self) -> None:
         if not getattr(self.server, "loopback_only", True):
@@ -177,6 +183,8 @@ class Handler(BaseHTTPRequestHandler):
             return self._static(name)
         if path == "/api/state":
             return self._json(200, self.app.state(self._annotator_from_query(url.query)))
+        if path == "/favicon.ico":
+            return self._send(204, b"", "image/x-icon", cache=True)
         if path == "/api/health":
             return self._json(200, {"ok": True})
         m = IMG_RE.match(path)
@@ -307,6 +315,12 @@ class LabelServer(ThreadingHTTPServer):
             self.address_family = socket.AF_INET6
         super().__init__((host, port), Handler)
 
+    def handle_error(self, request, client_address) -> None:
+        """Clients that vanish mid-reply are normal; anything else is logged in one line."""
+        exc = sys.exc_info()[1]
+        if not isinstance(exc, _GONE):
+            sys.stderr.write(f"labeling: error serving {client_address[0]}: {type(exc).__name__}: {exc}\n")
+
     @property
     def url(self) -> str:
         host, port = self.server_address[:2]
@@ -341,6 +355,6 @@ def make_server(app: LabelApp, host: str = "127.0.0.1", port: int = 0, verbose: 
 def start_in_thread(app: LabelApp, host: str = "127.0.0.1", port: int = 0) -> tuple[LabelServer, threading.Thread]:
     """For tests and the live teacher: serve from a daemon thread; stop with server.shutdown()."""
     srv = make_server(app, host, port)
-    t = threading.Thread(target=srv.serve_forever, name="labeling-server", daemon=True)
+    t = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05}, name="labeling-server", daemon=True)
     t.start()
     return srv, t
