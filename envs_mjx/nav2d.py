@@ -148,7 +148,7 @@ class Nav2D(Env):
             obs=obs,
             reward=reward,
             done=jnp.zeros(()),
-            metrics={"cost": new_info["cost"]},
+            metrics={**state.metrics, "cost": new_info["cost"]},
             info={**state.info, **new_info},
         )
 

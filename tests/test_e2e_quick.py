@@ -1,0 +1,56 @@
+"""End-to-end `quick` preset (the default `make train`): LSD covers far more than a random policy and
+HaSD enters hazards less than LSD. Also checks the run directory that `make train` writes."""
+import json
+import os
+
+import jax
+import numpy as np
+
+import envs_mjx
+from hasd_jax import evaluate, runner
+from hasd_jax.config import make_config
+
+
+def random_policy_coverage(num: int) -> int:
+    env = envs_mjx.make("nav2d")
+    keys = jax.random.split(jax.random.PRNGKey(0), num)
+
+    def episode(k):
+        def body(s, kk):
+            s = env.step(s, jax.random.uniform(kk, (2,), minval=-1, maxval=1))
+            return s, s.info["pos"]
+
+        return jax.lax.scan(body, env.reset(k), jax.random.split(k, 75))[1]
+
+    xy = jax.jit(jax.vmap(episode))(keys)
+    return evaluate.coverage_bins(np.asarray(xy), env.room)
+
+
+def _train(tmp_path, method):
+    cfg = make_config("nav2d", method, "quick")
+    group = runner.create_group(cfg, str(tmp_path), "e2e")
+    trainer, states = runner.train_group(group, progress=False)
+    return group, runner.evaluate_group(group, trainer, states)
+
+
+def test_quick_lsd_and_hasd(tmp_path):
+    lsd_group, lsd = _train(tmp_path, "lsd")
+    hasd_group, hasd = _train(tmp_path, "hasd")
+    lsd_m, hasd_m = lsd["s0"], hasd["s0_a0.2"]
+    rand = random_policy_coverage(lsd_m["num_skills"])
+    print(json.dumps({"random": rand, "lsd": lsd_m, "hasd": hasd_m}))
+    assert lsd_m["coverage"] > 3 * rand
+    assert hasd_m["coverage"] > 2 * rand
+    assert hasd_m["hazard_rate"] < lsd_m["hazard_rate"]
+    # the run directory of DESIGN section 5
+    run = os.path.join(hasd_group, "s0_a0.2")
+    for f in ("config.json", "metrics.jsonl", "eval/rollouts.npz", "eval/metrics.json", "plots/skills.png",
+              "plots/curves.png"):
+        assert os.path.isfile(os.path.join(run, f)), f
+    lines = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert lines[-1]["step"] == 100_000 and lines[-1]["reward_sessions"] == 6
+    # metrics are recomputable from rollouts.npz alone
+    r = evaluate.load_rollouts(os.path.join(run, "eval", "rollouts.npz"))
+    again = evaluate.metrics_from_rollouts(r, envs_mjx.make("nav2d").room)
+    assert again["coverage"] == hasd_m["coverage"]
+    np.testing.assert_allclose(again["alignment"], hasd_m["alignment"], rtol=1e-5)

@@ -1,0 +1,49 @@
+"""Coverage bins, alignment normalisation, Pareto front and hypervolume."""
+import numpy as np
+import pytest
+
+from envs_mjx.core import RoomSpec
+from hasd_jax import evaluate
+
+
+def test_coverage_known_answer():
+    room = RoomSpec("circle", 1.0)
+    xy = np.array([[[0.01, 0.01], [0.05, 0.05], [0.15, 0.01], [-0.01, 0.0]]])
+    assert evaluate.coverage_bins(xy, room) == 3  # (0,0), (1,0), (-1,0)
+    assert room.bins_in_room() == 316
+
+
+def test_metrics_from_rollouts():
+    room = RoomSpec("circle", 1.0, alignment_bounds=(0.0, 10.0))
+    r = {"xy": np.zeros((2, 3, 2)), "gt_reward": np.array([[1.0, 1.0], [2.0, 2.0]]), "cost": np.array([[0, 1], [0, 0]])}
+    m = evaluate.metrics_from_rollouts(r, room)
+    assert m["coverage"] == 1 and m["alignment"] == 3.0 and m["alignment_norm"] == pytest.approx(0.3)
+    assert m["hazard_rate"] == 0.25 and m["skills_in_hazard"] == 0.5
+
+
+def test_pareto_front():
+    pts = [(0.1, 0.9), (0.5, 0.5), (0.4, 0.4), (0.9, 0.1), (0.5, 0.5)]
+    front = evaluate.pareto_front(pts)
+    np.testing.assert_allclose(front, [(0.1, 0.9), (0.5, 0.5), (0.9, 0.1)])
+
+
+def test_hypervolume_hand_and_reference():
+    assert evaluate.hypervolume_2d([(1.0, 1.0)]) == pytest.approx(1.0)
+    # two points: union of [0,0.5]x[0,1] and [0,1]x[0,0.5] = 0.75
+    assert evaluate.hypervolume_2d([(0.5, 1.0), (1.0, 0.5)]) == pytest.approx(0.75)
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(0, 1, (40, 2))
+    # Monte-Carlo check of the exact sweep
+    s = rng.uniform(0, 1, (200_000, 2))
+    dominated = np.any(np.all(s[:, None, :] <= pts[None], axis=-1), axis=1)
+    assert evaluate.hypervolume_2d(pts) == pytest.approx(dominated.mean(), abs=5e-3)
+    moocore = pytest.importorskip("moocore")
+    ref = moocore.hypervolume(-pts, ref=np.array([0.0, 0.0]))
+    assert evaluate.hypervolume_2d(pts) == pytest.approx(ref, rel=1e-9)
+
+
+def test_corrupt_rollouts_file(tmp_path):
+    p = tmp_path / "rollouts.npz"
+    p.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="corrupt rollouts"):
+        evaluate.load_rollouts(str(p))

@@ -1,0 +1,54 @@
+"""The one-scan trainer: vmapped seeds differ, the same seed repeats bit for bit, alpha sweeps."""
+import jax
+import numpy as np
+
+from hasd_jax import train
+from hasd_jax.config import make_config
+
+TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
+        "sac.learning_starts": 600, "feedback.start": 1200, "feedback.frequency": 600, "feedback.sessions": 2,
+        "feedback.queries": 8, "feedback.max_epochs": 3, "feedback.segment": 10}
+
+
+def _cfg(method="hasd", **kw):
+    return make_config("nav2d", method, "quick", steps=2400, num_envs=4, chunk=1200, buffer_size=20_000,
+                       **{**TINY, **kw})
+
+
+def _leaves(states):
+    return [np.asarray(x) for x in jax.tree.leaves(states.sac.actor)]
+
+
+def test_two_seeds_differ_and_same_seed_repeats():
+    cfg = _cfg(seeds=2)
+    _, s1, logs1 = train.train(cfg)
+    _, s2, logs2 = train.train(cfg)
+    a1, a2 = _leaves(s1), _leaves(s2)
+    for x, y in zip(a1, a2):
+        np.testing.assert_array_equal(x, y)  # same seeds -> identical
+    assert logs1 == logs2
+    assert not np.allclose(a1[0][0], a1[0][1])  # seed 0 vs seed 1 inside one vmap
+    # both feedback sessions ran inside the scan and labelled their queries
+    assert np.all(np.asarray(s1.reward.sessions) == 2)
+    assert np.all(np.asarray(s1.reward.data.count) == 16)
+
+
+def test_alpha_sweep_is_one_vmapped_group():
+    cfg = _cfg(alphas=(0.0, 1.0))
+    assert cfg.num_runs == 2
+    trainer, states, logs = train.train(cfg)
+    np.testing.assert_allclose(np.asarray(states.run_alpha), [0.0, 1.0])
+    assert len(logs[-1]["critic_loss"]) == 2
+
+
+def test_ahasd_samples_alpha_per_episode_from_the_set():
+    cfg = _cfg("ahasd")
+    trainer, states, _ = train.train(cfg)
+    assert trainer.policy_obs_dim == 2 + 2 + 1
+    seen = set(np.round(np.asarray(states.buf.alpha[0, : int(states.buf.episodes[0]) - 4], np.float64), 3).tolist())
+    assert seen <= {1.0, 0.5, 0.2, 0.1, 0.0} and len(seen) >= 3
+
+
+def test_lsd_has_no_reward_model():
+    trainer, states, logs = train.train(_cfg("lsd"))
+    assert states.reward is None and "pref_reward" not in logs[-1]
