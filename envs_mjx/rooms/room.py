@@ -340,10 +340,13 @@ class Room(Env):
         if self.push:
             info.update(box=f["box"], prev_box=f["box"], box_start=f["box"])
         zero = jnp.zeros(())
-        return State(
+        state = State(
             pipeline_state=data, obs=self.obs(data), reward=zero, done=zero,
             metrics={"cost": f["cost"]}, info=info,
         )
+        # Committed like jit outputs: jit keys its cache on committed-ness, so an uncommitted first
+        # state would compile `step` twice (once for it, once for the states step returns).
+        return jax.device_put(state, jax.devices()[0])
 
     def reset(self, rng: jax.Array) -> State:
         del rng  # deterministic start, as in the paper

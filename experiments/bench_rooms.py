@@ -1,0 +1,128 @@
+"""Benchmark: env-steps/s of Hazard-Room and Push-Room per robot, 1 env and a batch of envs.
+
+Each timed call is one jitted `lax.scan` of `--steps-per-call` env steps (random actions) over
+`vmap`ped envs; compile time is reported apart. Prints a table and writes JSON to `--out`.
+
+    python experiments/bench_rooms.py --out results/bench_rooms.json            # GPU: all robots, 1 and 256 envs
+    python experiments/bench_rooms.py --quick --out /tmp/bench_rooms.json       # CPU smoke: Point and Car, 1 and 16 envs
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from envs_mjx.core import make  # noqa: E402
+from envs_mjx.rooms.room import ROBOTS  # noqa: E402
+
+ROOMS = ("hazard_room", "push_room")
+
+
+def make_rollout(env, num_envs: int, steps: int):
+    """A jitted (states, key) -> (states, key) running `steps` vmapped env steps."""
+    step = jax.vmap(env.step)
+
+    def one(carry, _):
+        states, key = carry
+        key, sub = jax.random.split(key)
+        actions = jax.random.uniform(sub, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
+        return (step(states, actions), key), None
+
+    @jax.jit
+    def rollout(states, key):
+        (states, key), _ = jax.lax.scan(one, (states, key), None, length=steps)
+        return states, key
+
+    return rollout
+
+
+def bench_one(name: str, num_envs: int, steps: int, calls: int, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Compile once, then time `calls` calls; env-steps/s counts every env of the batch."""
+    env = make(name, **env_kwargs)
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), num_envs))
+    rollout = make_rollout(env, num_envs, steps)
+    key = jax.random.PRNGKey(1)
+    t0 = time.perf_counter()
+    states, key = rollout(states, key)
+    jax.block_until_ready(states.obs)
+    compile_s = time.perf_counter() - t0
+    states, key = rollout(states, key)  # the carry is now jit output (committed): no second compile
+    jax.block_until_ready(states.obs)
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        states, key = rollout(states, key)
+    jax.block_until_ready(states.obs)
+    run_s = time.perf_counter() - t0
+    finite = bool(jnp.isfinite(states.obs).all())
+    return {
+        "env": name,
+        "num_envs": num_envs,
+        "steps_per_call": steps,
+        "calls": calls,
+        "compile_s": round(compile_s, 2),
+        "run_s": round(run_s, 4),
+        "env_steps_per_s": round(num_envs * steps * calls / run_s, 1),
+        "ms_per_call": round(1000 * run_s / calls, 3),
+        "physics_dt": float(env.mj_model.opt.timestep),
+        "substeps": env.substeps,
+        "finite": finite,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", required=True, help="JSON output path")
+    p.add_argument("--quick", action="store_true", help="CPU-sized: Point and Car, 1 and 16 envs, 2 calls")
+    p.add_argument("--robots", nargs="+", default=None, choices=ROBOTS)
+    p.add_argument("--rooms", nargs="+", default=list(ROOMS), choices=ROOMS)
+    p.add_argument("--num-envs", nargs="+", type=int, default=None)
+    p.add_argument("--steps-per-call", type=int, default=10)
+    p.add_argument("--calls", type=int, default=None)
+    p.add_argument("--substeps", type=int, default=None, help="physics steps per env step (default 10)")
+    p.add_argument("--timestep", type=float, default=None, help="physics dt override (default: the robot's)")
+    args = p.parse_args(argv)
+
+    robots = args.robots or (["point", "car"] if args.quick else list(ROBOTS))
+    num_envs = args.num_envs or ([1, 16] if args.quick else [1, 256])
+    calls = args.calls or (2 if args.quick else 10)
+    env_kwargs: dict[str, Any] = {}
+    if args.substeps is not None:
+        env_kwargs["substeps"] = args.substeps
+    if args.timestep is not None:
+        env_kwargs["timestep"] = args.timestep
+
+    dev = jax.devices()[0]
+    results = []
+    header = f"{'env':<22}{'envs':>6}{'compile s':>11}{'ms/call':>10}{'env-steps/s':>14}"
+    print(f"device: {dev.platform} {dev.device_kind}  ({args.steps_per_call} env steps per call)")
+    print(header)
+    for room_name in args.rooms:
+        for robot in robots:
+            for n in num_envs:
+                r = bench_one(f"{room_name}_{robot}", n, args.steps_per_call, calls, env_kwargs)
+                results.append(r)
+                print(f"{r['env']:<22}{n:>6}{r['compile_s']:>11.1f}{r['ms_per_call']:>10.2f}{r['env_steps_per_s']:>14,.0f}"
+                      + ("" if r["finite"] else "  NaN!"), flush=True)
+    out = {
+        "device": {"platform": dev.platform, "kind": dev.device_kind, "count": jax.device_count()},
+        "jax": jax.__version__,
+        "env_kwargs": env_kwargs,
+        "results": results,
+    }
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump(out, f, indent=2)
+    print(f"wrote {args.out}")
+    return 0 if all(r["finite"] for r in results) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
