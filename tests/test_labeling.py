@@ -332,3 +332,21 @@ def test_learned_teacher_rejects_mismatched_header(tmp_path):
     save_reward_model(path, params, {"ensemble": 3, "hidden": [8], "input_keys": ["prev_pos", "pos"], "in_dim": 4})
     with pytest.raises(ValueError, match="do not match its header"):
         load_learned_teacher(path)
+
+
+def test_chunked_epochs_match_one_scan():
+    """Progress chunks must not change the result: the key and optimiser state carry across."""
+    from hasd_jax.labeling.learned import init_params
+    from hasd_jax.labeling.reward_model import run_epochs
+
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.normal(size=(20, 2, 5, 4)), jnp.float32)
+    label = jnp.asarray(rng.integers(0, 2, 20), jnp.float32)
+    s = TrainSettings(epochs=25, ensemble=2, hidden=(8,), lr=1e-2, batch_size=8)
+    p0 = init_params(2, (8,), 4, jax.random.PRNGKey(0))
+    seen = []
+    pa, la = run_epochs(s, p0, jax.random.PRNGKey(1), x, label, chunk=25)
+    pb, lb = run_epochs(s, p0, jax.random.PRNGKey(1), x, label, progress=lambda e, l: seen.append(e), chunk=10)
+    assert seen == [10, 20, 25] and la.shape == lb.shape == (25,)
+    np.testing.assert_allclose(la, lb, rtol=1e-5, atol=1e-6)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6), pa, pb)

@@ -105,7 +105,10 @@ def _train(a) -> int:
 
     s = TrainSettings(epochs=a.epochs, ensemble=a.ensemble, hidden=a.hidden, lr=a.lr, batch_size=a.batch_size,
                       holdout=a.holdout, seed=a.seed)
-    r = train_and_save(a.labels, a.out, s, a.queries)
+    def progress(epoch: int, loss: float) -> None:
+        print(f"epoch {epoch}/{s.epochs}  loss {loss:.4f}", file=sys.stderr, flush=True)
+
+    r = train_and_save(a.labels, a.out, s, a.queries, progress if s.epochs > 500 else None)
     print(f"reward model: {s.ensemble} members {'x'.join(map(str, s.hidden))}, {r['epochs']} epochs on "
           f"{r['n_train']} labels ({r['n_skipped']} skips dropped); train accuracy {r['train_accuracy']:.3f}, "
           f"held-out accuracy {r['heldout_accuracy']:.3f} on {r['n_heldout']}; saved {a.out}")

@@ -162,8 +162,8 @@ def split(n: int, holdout: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 # ---------------------------------------------------------------------------------------------
 # Training
-def make_train_fn(s: TrainSettings, n: int):
-    """A jitted (params, key, x, label) -> (params, losses per epoch) over s.epochs epochs.
+def make_train_fn(s: TrainSettings, n: int, epochs: int):
+    """A jitted (params, opt, key, x, label) -> (params, opt, key, losses) running `epochs` epochs.
 
     Each member sees its own permutation of the data (PEBBLE); the last batch is masked.
     """
@@ -195,11 +195,31 @@ def make_train_fn(s: TrainSettings, n: int):
         return (p, o, k, x, label), tot / n_batches
 
     @jax.jit
-    def train(params, key, x, label):
-        (params, *_), losses = jax.lax.scan(epoch, (params, tx.init(params), key, x, label), None, length=s.epochs)
-        return params, losses
+    def train(params, opt, key, x, label):
+        (params, opt, key, _, _), losses = jax.lax.scan(epoch, (params, opt, key, x, label), None, length=epochs)
+        return params, opt, key, losses
 
-    return train
+    return train, tx
+
+
+def run_epochs(s: TrainSettings, params, key, x, label, progress=None, chunk: int = 500):
+    """All epochs as jitted scans of `chunk` epochs (one compile, plus one for a remainder), so a
+    10,000-epoch run can report progress between chunks; returns (params, per-epoch losses)."""
+    n = int(label.shape[0])
+    sizes = [chunk] * (s.epochs // chunk) + ([s.epochs % chunk] if s.epochs % chunk else [])
+    fns: dict[int, object] = {}
+    opt, losses, done = None, [], 0
+    for size in sizes:
+        if size not in fns:
+            fns[size] = make_train_fn(s, n, size)
+        fn, tx = fns[size]
+        opt = tx.init(params) if opt is None else opt
+        params, opt, key, ls = fn(params, opt, key, x, label)
+        losses.append(np.asarray(ls))
+        done += size
+        if progress is not None:
+            progress(done, float(losses[-1][-1]))
+    return params, np.concatenate(losses)
 
 
 def accuracy(s: TrainSettings, params, x: np.ndarray, label: np.ndarray) -> float:
@@ -212,7 +232,7 @@ def accuracy(s: TrainSettings, params, x: np.ndarray, label: np.ndarray) -> floa
     return float(np.mean((rets[:, 1] > rets[:, 0]) == (label[hard] > 0.5)))
 
 
-def train_reward_model(data: LabelData, s: TrainSettings) -> tuple[object, dict]:
+def train_reward_model(data: LabelData, s: TrainSettings, progress=None) -> tuple[object, dict]:
     """Fit on the train split; returns params and a report (accuracies, counts, final loss)."""
     if s.epochs < 1 or s.ensemble < 1 or s.batch_size < 1 or not 0 <= s.holdout < 1:
         raise LabelingError("epochs, ensemble and batch size must be positive and 0 <= holdout < 1")
@@ -220,9 +240,7 @@ def train_reward_model(data: LabelData, s: TrainSettings) -> tuple[object, dict]
     key = jax.random.PRNGKey(s.seed)
     k_init, k_train = jax.random.split(key)
     params = init_params(s.ensemble, s.hidden, data.x.shape[-1], k_init)
-    train = make_train_fn(s, len(tr))
-    params, losses = train(params, k_train, jnp.asarray(data.x[tr]), jnp.asarray(data.label[tr]))
-    losses = np.asarray(losses)
+    params, losses = run_epochs(s, params, k_train, jnp.asarray(data.x[tr]), jnp.asarray(data.label[tr]), progress)
     if not np.all(np.isfinite(losses)):
         raise LabelingError("reward model training diverged (non-finite loss); lower --lr")
     report = {
@@ -234,10 +252,10 @@ def train_reward_model(data: LabelData, s: TrainSettings) -> tuple[object, dict]
     return params, report
 
 
-def train_and_save(labels: str, out: str, s: TrainSettings, queries: str | None = None) -> dict:
+def train_and_save(labels: str, out: str, s: TrainSettings, queries: str | None = None, progress=None) -> dict:
     """The `train` command: load, fit, save (header records the settings and the report)."""
     data = load_labels(labels, queries)
-    params, report = train_reward_model(data, s)
+    params, report = train_reward_model(data, s, progress)
     header = {"ensemble": s.ensemble, "hidden": list(s.hidden), "input_keys": list(INPUT_KEYS),
               "in_dim": int(data.x.shape[-1]), "segment": int(data.x.shape[2]), "lr": s.lr,
               "batch_size": s.batch_size, "seed": s.seed, "labels": os.path.abspath(labels),
