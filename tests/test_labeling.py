@@ -350,3 +350,39 @@ def test_chunked_epochs_match_one_scan():
     assert seen == [10, 20, 25] and la.shape == lb.shape == (25,)
     np.testing.assert_allclose(la, lb, rtol=1e-5, atol=1e-6)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6), pa, pb)
+
+
+def test_live_ask_human_blocks_until_answered(tmp_path):
+    import threading
+
+    from hasd_jax.labeling.live import LiveSession, ask_human
+    from hasd_jax.labeling.queries import room_for_env
+
+    session = LiveSession(str(tmp_path / "live"), room_for_env("nav2d"), annotator="ann", env="nav2d")
+    rng = np.random.default_rng(0)
+    result = {}
+    try:
+        for batch, choices in enumerate([["left", "right", "skip"], ["equal", "left"]]):
+            xy = np.cumsum(rng.normal(size=(len(choices), 2, 6, 2)) * 0.05, axis=2)
+            t = threading.Thread(target=lambda: result.update(out=ask_human(session, {"xy": xy}, timeout=20, poll=0.05)))
+            t.start()
+            while session.server is None or session.server.app.set_id != f"batch_{batch:03d}":
+                threading.Event().wait(0.02)
+            c = Client(session.server)
+            st, _, body = c.request("GET", "/api/state?annotator=ann")
+            assert json.loads(body)["total"] == len(choices) and json.loads(body)["set"] == f"batch_{batch:03d}"
+            if batch == 1:  # an answer aimed at the previous set is refused
+                st, _, _ = c.request("POST", "/api/answer", {"annotator": "ann", "qid": 0, "choice": "left", "set": "batch_000"})
+                assert st == 409
+            for q, ch in enumerate(choices):
+                st, _, _ = c.request("POST", "/api/answer", {"annotator": "ann", "qid": q, "choice": ch, "set": f"batch_{batch:03d}"})
+                assert st == 200
+            t.join(10)
+            label, valid = result.pop("out")
+            want = [{"left": 0.0, "right": 1.0, "equal": 0.5, "skip": 0.0}[ch] for ch in choices]
+            np.testing.assert_array_equal(label, want)
+            np.testing.assert_array_equal(valid, [ch != "skip" for ch in choices])
+        with pytest.raises(TimeoutError):
+            ask_human(session, {"xy": np.zeros((1, 2, 3, 2))}, timeout=0.1, poll=0.02)
+    finally:
+        session.close()

@@ -4,7 +4,7 @@ Routes
     GET  /                      the page (static/index.html; app.js and app.css under /static/)
     GET  /api/state?annotator=  progress, label count and the next pair for that annotator
     GET  /img/<qid>_<side>.png  a segment image, rendered on first request into <labeling>/img/
-    POST /api/answer            {"annotator", "qid", "choice"}  choice in left/right/equal/skip
+    POST /api/answer            {"annotator", "qid", "choice"[, "set"]}  choice in left/right/equal/skip
     POST /api/undo              {"annotator"}                   retracts that annotator's last answer
 
 Every request is validated before anything is written: unknown routes 404, bad methods 405, POSTs
@@ -66,6 +66,11 @@ class LabelApp:
     _locks_guard: threading.Lock = field(default_factory=threading.Lock)
 
     @property
+    def set_id(self) -> str:
+        """Names the query set, so an answer meant for a replaced set (live mode) is refused."""
+        return os.path.basename(os.path.normpath(self.label_dir))
+
+    @property
     def img_dir(self) -> str:
         return os.path.join(self.label_dir, "img")
 
@@ -85,6 +90,7 @@ class LabelApp:
             "prefetch": self._pair(todo[1]) if len(todo) > 1 else None,
             "last": None if last is None else {"qid": last[0], "choice": last[1]},
             "done": not todo,
+            "set": self.set_id,
             "segment": int(self.queries.meta.get("segment", 0)),
             "env": self.queries.meta.get("env", ""),
         }
@@ -200,8 +206,10 @@ class Handler(BaseHTTPRequestHandler):
             raise RequestError(404, "not found")
         body = self._body()
         if path == "/api/answer":
-            _exact_keys(body, {"annotator", "qid", "choice"})
+            _exact_keys(body, {"annotator", "qid", "choice"}, optional={"set"})
             annotator = _annotator(body["annotator"])
+            if "set" in body and body["set"] != self.app.set_id:
+                raise RequestError(409, "the query set has changed; reload the page")
             qid = body["qid"]
             if not isinstance(qid, int) or isinstance(qid, bool):
                 raise RequestError(400, "qid must be an integer")
@@ -289,8 +297,8 @@ class Handler(BaseHTTPRequestHandler):
             self.wfile.write(data)
 
 
-def _exact_keys(body: dict, keys: set[str]) -> None:
-    if set(body) != keys:
+def _exact_keys(body: dict, keys: set[str], optional: frozenset | set = frozenset()) -> None:
+    if not keys <= set(body) <= keys | set(optional):
         raise RequestError(400, f"body must have exactly the keys {', '.join(sorted(keys))}")
 
 

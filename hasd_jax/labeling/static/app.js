@@ -8,6 +8,7 @@
                  ArrowDown: "equal", e: "equal", E: "equal", "=": "equal", s: "skip", S: "skip" };
   let state = null;
   let busy = false;
+  let pollTimer = null;
 
   function annotator() { return $("annotator").value.trim(); }
 
@@ -41,6 +42,9 @@
     }
     if (s.prefetch) { new Image().src = s.prefetch.left; new Image().src = s.prefetch.right; }
     setBusy(false);
+    // Nothing left to label: poll, so a live training run's next batch shows up by itself.
+    if (pollTimer) { clearTimeout(pollTimer); pollTimer = null; }
+    if (s.done) pollTimer = setTimeout(() => { if (!busy) load(); }, 2000);
   }
 
   async function call(method, url, body) {
@@ -68,6 +72,7 @@
     } catch (e) {
       showError(String(e.message || e) + " - not saved; try again");
       setBusy(false);
+      if (String(e.message || e).indexOf("query set has changed") >= 0) load();
     }
   }
 
@@ -83,7 +88,7 @@
   function answer(choice) {
     if (!state || !state.query || state.done) return;
     const qid = state.query.qid;
-    run("POST", "/api/answer", { annotator: annotator(), qid: qid, choice: choice },
+    run("POST", "/api/answer", { annotator: annotator(), qid: qid, choice: choice, set: state.set },
         () => "saved: " + choice + " for query " + qid);
   }
 
