@@ -14,13 +14,18 @@ TEACHER ?=
 RUN     ?=
 NAME_EXP ?=
 SCALE   ?= quick
+PORT    ?=
+ANNOTATOR ?=
+LABELS  ?=
+MODEL   ?=
+EPOCHS  ?=
 comma := ,
 
 TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS) --out $(OUT) \
 	$(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(STEPS),--steps $(STEPS)) $(if $(NAME),--name $(NAME)) \
 	$(if $(TEACHER),--teacher $(TEACHER))
 
-.PHONY: install install-test train eval test bench clean
+.PHONY: install install-test browser train eval test bench bench-rooms label reward-model clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -29,8 +34,11 @@ $(BIN)/python:
 install: $(BIN)/python  ## the package and its runtime dependencies into .venv
 	$(BIN)/pip install -q -e .
 
-install-test: $(BIN)/python  ## + test dependencies
+install-test: $(BIN)/python browser  ## + test dependencies
 	$(BIN)/pip install -q -e ".[test]"
+
+browser:  ## Debian's chromium for the labeling page's browser test (Playwright drives it; nothing is downloaded)
+	@command -v chromium >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
 train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=0.2 STEPS= OUT=runs
 	$(BIN)/python -m hasd_jax train $(TRAIN_ARGS)
@@ -40,10 +48,21 @@ eval: install  ## make eval RUN=runs/nav2d/hasd/<name>
 	$(BIN)/python -m hasd_jax eval --run $(RUN)
 
 test: install-test  ## CPU smoke and correctness tests
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile tests
+	CI=$${CI:-1} $(BIN)/python -m pytest -q -n 2 --dist loadfile tests
 
 bench: install  ## throughput of the full step vs a bare TQC loop (run it on a GPU)
 	$(BIN)/python -m experiments.bench --runs 1,5,25 --steps 2000 --out results/bench/nav2d_$(shell date +%Y%m%d).json
+
+bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
+	$(BIN)/python -m experiments.bench_rooms --out results/bench/rooms_$(shell date +%Y%m%d).json
+
+label: install  ## make label RUN=runs/nav2d/hasd/<name>/<run> [PORT=8765 ANNOTATOR=me]
+	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
+	$(BIN)/python -m hasd_jax.labeling serve --run $(RUN) $(if $(PORT),--port $(PORT)) $(if $(ANNOTATOR),--annotator "$(ANNOTATOR)")
+
+reward-model: install  ## make reward-model LABELS=<run>/labeling/labels.sqlite [MODEL=... EPOCHS=10000]
+	@test -n "$(LABELS)" || (echo "error: give LABELS=<labels.sqlite|.jsonl|.csv>" >&2; exit 2)
+	$(BIN)/python -m hasd_jax.labeling train --labels $(LABELS) --out $(or $(MODEL),$(dir $(LABELS))reward.npz) $(if $(EPOCHS),--epochs $(EPOCHS))
 
 clean:
 	rm -rf runs .pytest_cache

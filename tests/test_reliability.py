@@ -1,0 +1,155 @@
+"""Issue 8: exact resume after SIGKILL, the NaN guard, broken checkpoints, 30+ bad configs."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from hasd_jax import runner
+from hasd_jax.cli import parse_floats, parse_overrides
+from hasd_jax.config import ConfigError, make_config
+
+TINY = ["--set", "sac.hidden=(16,16)", "skill.phi_hidden=(16,16)", "feedback.hidden=(16,16)", "sac.batch_size=32",
+        "sac.learning_starts=400", "feedback.start=800", "feedback.frequency=800", "feedback.sessions=3",
+        "feedback.queries=8", "feedback.max_epochs=3", "feedback.segment=10", "chunk=400", "buffer_size=20000",
+        "eval_skills=16"]
+
+
+def _train_cmd(out, name, steps=3200):
+    return [sys.executable, "-m", "hasd_jax", "train", "--method", "hasd", "--steps", str(steps), "--num-envs", "4",
+            "--out", str(out), "--name", name, "--no-progress", "--no-eval", *TINY]
+
+
+def _final_states(group):
+    cfg, _ = runner.load_group(group)
+    from hasd_jax.train import make_trainer, run_keys_and_alphas
+
+    init, _ = make_trainer(cfg).jitted()
+    step, states = runner.restore_checkpoint(group, jax.eval_shape(init, *run_keys_and_alphas(cfg)))
+    return step, states
+
+
+ENV = {**os.environ, "PYTHONWARNINGS": "ignore", "JAX_PLATFORMS": "cpu"}
+
+
+def test_resume_after_sigkill_is_exact(tmp_path):
+    ref = subprocess.run(_train_cmd(tmp_path, "ref"), env=ENV, capture_output=True, text=True, timeout=600)
+    assert ref.returncode == 0, ref.stderr[-2000:]
+    proc = subprocess.Popen(_train_cmd(tmp_path, "killed"), env=ENV, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    ckpt = tmp_path / "nav2d" / "hasd" / "killed" / "checkpoints"
+    deadline = time.time() + 500
+    while time.time() < deadline:  # kill once a mid-run checkpoint (past a feedback session) exists
+        if ckpt.is_dir() and any(d.isdigit() and int(d) >= 1600 for d in os.listdir(ckpt)):
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    group = tmp_path / "nav2d" / "hasd" / "killed"
+    steps_done = max(int(d) for d in os.listdir(ckpt) if d.isdigit())
+    assert steps_done < 3200, "the run finished before it could be killed"
+    res = subprocess.run([sys.executable, "-m", "hasd_jax", "train", "--resume", str(group), "--no-progress",
+                          "--no-eval"], env=ENV, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    s_ref, ref_states = _final_states(str(tmp_path / "nav2d" / "hasd" / "ref"))
+    s_res, res_states = _final_states(str(group))
+    assert s_ref == s_res == 3200
+    for a, b in zip(jax.tree.leaves(ref_states), jax.tree.leaves(res_states)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    ref_log = [json.loads(x) for x in open(tmp_path / "nav2d/hasd/ref/s0_a0.2/metrics.jsonl")]
+    res_log = [json.loads(x) for x in open(group / "s0_a0.2" / "metrics.jsonl")]
+    drop = lambda rec: {k: v for k, v in rec.items() if k != "sps"}  # noqa: E731
+    assert [drop(r) for r in ref_log] == [drop(r) for r in res_log]
+
+
+def test_nan_guard_names_module_and_keeps_last_checkpoint(tmp_path):
+    cmd = _train_cmd(tmp_path, "nan", steps=1600) + ["sac.critic_lr=1e38", "sac.learning_starts=800"]
+    p = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 3, p.stderr[-2000:]
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: training stopped") and ("critic" in last or "actor" in last), last
+    group = tmp_path / "nav2d" / "hasd" / "nan"
+    steps = sorted(int(d) for d in os.listdir(group / "checkpoints") if d.isdigit())
+    assert steps and max(steps) < 1600  # the good checkpoint from before the failure, nothing after
+    lines = [json.loads(x) for x in open(group / "s0_a0.2" / "metrics.jsonl")]
+    assert lines[-1]["status"] == "failed" and "not finite" in lines[-1]["reason"]
+
+
+def test_broken_checkpoint_is_a_clear_error(tmp_path):
+    cfg = make_config("nav2d", "lsd", "quick", steps=800, num_envs=4, chunk=400, buffer_size=20_000,
+                      **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "sac.learning_starts": 400})
+    group = runner.create_group(cfg, str(tmp_path), "broken")
+    runner.train_group(group, progress=False)
+    for root, _, files in os.walk(os.path.join(group, "checkpoints")):
+        for f in files:
+            if "manifest" in f or f.endswith(".ocdbt") or "d" == os.path.basename(root):
+                with open(os.path.join(root, f), "wb") as fh:
+                    fh.write(b"garbage")
+    p = subprocess.run([sys.executable, "-m", "hasd_jax", "eval", "--run", group], env=ENV, capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip().splitlines()[-1].startswith("error: broken checkpoint")
+
+
+BAD = [
+    (dict(env="nav9d"), "unknown env"),
+    (dict(method="sac"), "unknown method"),
+    (dict(preset="large"), "unknown preset"),
+    (dict(steps=0), "steps must be a positive integer"),
+    (dict(steps=-5), "steps must be a positive integer"),
+    (dict(steps=2.5), "steps must be a positive integer"),
+    (dict(steps=True), "steps must be a positive integer"),
+    (dict(num_envs=0), "num_envs must be a positive integer"),
+    (dict(seeds=0), "seeds must be a positive integer"),
+    (dict(seed=-1), "seed must be >= 0"),
+    (dict(chunk=0), "chunk must be a positive integer"),
+    (dict(eval_skills=0), "eval_skills must be a positive integer"),
+    (dict(buffer_size=0), "buffer_size must be a positive integer"),
+    (dict(alphas=()), "alphas must not be empty"),
+    (dict(alphas=(-0.1,)), "alpha must be >= 0"),
+    (dict(alphas=(float("nan"),)), "alpha must be finite"),
+    (dict(alphas=(float("inf"),)), "alpha must be finite"),
+    (dict(alpha_set=(1.0, -1.0)), "alpha must be >= 0"),
+    (dict(steps=20_000), "feedback schedule does not fit"),
+    ({"sac.utd": 0}, "sac.utd must be positive"),
+    ({"sac.utd": 3}, "multiple of sac.policy_delay"),
+    ({"sac.batch_size": 0}, "sac.batch_size must be positive"),
+    ({"sac.gamma": 1.0}, "sac.gamma must be in (0, 1)"),
+    ({"sac.tau": 0.0}, "sac.tau must be in (0, 1]"),
+    ({"sac.critic_lr": 0.0}, "sac.critic_lr must be positive"),
+    ({"sac.drop_per_net": 25}, "drop_per_net"),
+    ({"sac.learning_starts": -1}, "learning_starts"),
+    ({"feedback.selection": "greedy"}, "unknown query selection"),
+    ({"feedback.mistake": 1.5}, "feedback.mistake must be in [0, 1]"),
+    ({"feedback.myopic_gamma": 0.0}, "myopic_gamma"),
+    ({"feedback.queries": 0}, "feedback sizes must be positive"),
+    ({"feedback.teacher": "oracle"}, "unknown teacher"),
+    ({"feedback.nope": 1}, "unknown option feedback.nope"),
+    ({"gpu.count": 1}, "unknown option group"),
+    ({"skill.z_dim": 0}, "invalid skill settings"),
+]
+
+
+@pytest.mark.parametrize("overrides,message", BAD)
+def test_bad_config_table(tmp_path, overrides, message):
+    kw = dict(overrides)
+    env, method, preset = kw.pop("env", "nav2d"), kw.pop("method", "hasd"), kw.pop("preset", "quick")
+    with pytest.raises(ConfigError) as e:
+        make_config(env, method, preset, **kw)
+    assert message in str(e.value) and "\n" not in str(e.value)
+    assert not any(tmp_path.iterdir())
+
+
+def test_cli_parsers_reject_garbage():
+    with pytest.raises(ConfigError):
+        parse_floats("0.1,x", "alphas")
+    with pytest.raises(ConfigError):
+        parse_overrides(("sac.utd",))
+    assert parse_floats("0, 0.5,1", "alphas") == (0.0, 0.5, 1.0)
+    assert parse_overrides(("sac.hidden=(8,8)", "feedback.teacher=nav2d")) == {"sac.hidden": (8, 8),
+                                                                               "feedback.teacher": "nav2d"}
