@@ -65,7 +65,7 @@ class FeedbackConfig:
     selection: str = "uniform"
     candidates: int = 10  # disagreement/entropy draw this many times `queries` candidates
     recent_episodes: int = 100
-    teacher: str = ""  # '' = the env's ground truth
+    teacher: str = ""  # '' = the env's ground truth; 'human'; 'learned:<path>'; a teacher name
     skip_threshold: float = -math.inf  # skip a query when max segment return <= this
     equal_threshold: float = 0.0  # label 0.5 when |R1 - R2| < this
     mistake: float = 0.0  # flip probability
@@ -224,9 +224,10 @@ def validate(cfg: TrainConfig) -> None:
     _check(0.0 <= f.mistake <= 1.0, f"feedback.mistake must be in [0, 1], got {f.mistake}")
     _check(0.0 < f.myopic_gamma <= 1.0, "feedback.myopic_gamma must be in (0, 1]")
     _check(f.candidates >= 1 and f.ensemble >= 1 and f.batch_size >= 1 and f.max_epochs >= 1, "invalid feedback settings")
-    if f.teacher and not f.teacher.startswith("learned:"):
+    if f.teacher and f.teacher != "human" and not f.teacher.startswith("learned:"):
         _check(f.teacher in teacher_names() or ":" in f.teacher,
-               f"unknown teacher {f.teacher!r}; known: {', '.join(teacher_names())}, module:function or learned:<path>")
+               f"unknown teacher {f.teacher!r}; known: {', '.join(teacher_names())}, human, module:function "
+               "or learned:<path>")
     if cfg.uses_feedback:
         last = f.start + (f.sessions - 1) * f.frequency
         _check(last < cfg.steps, f"feedback schedule does not fit: the last session is at step {last} but the run "

@@ -185,21 +185,37 @@ def train_reward(m: RewardModules, params, opt, data: PrefData, key: jax.Array):
     return p, o, acc, epochs
 
 
-def feedback_session(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array) -> RewardState:
-    """Ask `queries` new labels of the simulated teacher and retrain the reward ensemble."""
+def propose_queries(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array):
+    """Candidate pairs from the buffer, narrowed to `queries` by the selection rule.
+
+    Returns x (Q, 2, L, in) = concat(obs, action) of both segments and their teacher features.
+    """
     cfg = m.cfg
-    k_seg, k_sel, k_lab, k_train = jax.random.split(key, 4)
+    k_seg, k_sel = jax.random.split(key)
     n_cand = cfg.queries * (1 if cfg.selection == "uniform" else cfg.candidates)
     segs = replay.sample_segments(buf, k_seg, 2 * n_cand, cfg.segment, cfg.recent_episodes)
     x = jnp.concatenate([segs["obs"], segs["action"]], -1)  # (2N, L, in)
     x = jnp.stack([x[:n_cand], x[n_cand:]], 1)  # (N, 2, L, in)
     idx = select_queries(m, s.params, k_sel, x, s.sessions == 0)
     feats = jax.tree.map(lambda v: jnp.stack([v[:n_cand], v[n_cand:]], 1)[idx], segs["feats"])
-    rets = teacher_returns(m, feats)  # (Q, 2)
-    label, valid = teacher_labels(k_lab, rets[:, 0], rets[:, 1], cfg)
-    data = add_labels(s.data, x[idx], label, valid)
-    params, opt, acc, epochs = train_reward(m, s.params, s.opt, data, k_train)
+    return x[idx], feats
+
+
+def apply_labels(m: RewardModules, s: RewardState, x: jax.Array, label: jax.Array, valid: jax.Array,
+                 key: jax.Array) -> RewardState:
+    """Append a session's labelled pairs (from any teacher) and retrain the ensemble."""
+    data = add_labels(s.data, x, label, valid)
+    params, opt, acc, epochs = train_reward(m, s.params, s.opt, data, key)
     return s.replace(params=params, opt=opt, data=data, sessions=s.sessions + 1, accuracy=acc, epochs=epochs)
+
+
+def feedback_session(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array) -> RewardState:
+    """Ask `queries` new labels of the simulated teacher and retrain the reward ensemble."""
+    k_prop, k_lab, k_train = jax.random.split(key, 3)
+    x, feats = propose_queries(m, s, buf, k_prop)
+    rets = teacher_returns(m, feats)  # (Q, 2)
+    label, valid = teacher_labels(k_lab, rets[:, 0], rets[:, 1], m.cfg)
+    return apply_labels(m, s, x, label, valid, k_train)
 
 
 def add_labels(data: PrefData, seg: jax.Array, label: jax.Array, valid: jax.Array) -> PrefData:

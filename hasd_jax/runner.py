@@ -172,8 +172,42 @@ def _truncate_jsonl(path: str, last_step: int) -> None:
     os.replace(tmp, path)
 
 
-def train_group(group: str, resume: bool = False, progress: bool = True, stop_after_chunks: int | None = None) -> Any:
-    """Train (or continue) every run of a group directory, chunk by chunk."""
+def human_session(trainer: Trainer, states: Any, step: int, live: Any, timeout: float | None = None) -> Any:
+    """TEACHER=human: propose each run's pairs, wait for a person's answers on the labeling page,
+    then add them and retrain the ensembles (one jitted call each side of the wait).
+
+    Batch folders are numbered by (session, run), so after a crash the same proposals (same key)
+    find the answers already stored and nothing is asked twice.
+    """
+    from hasd_jax.labeling.live import ask_human
+
+    key = jax.random.fold_in(jax.random.PRNGKey(trainer.cfg.seed), step)
+    x, feats = jax.jit(trainer.propose)(states, key)
+    feats = jax.device_get(feats)
+    runs = int(np.asarray(states.run_alpha).shape[0])
+    session = int(np.asarray(states.reward.sessions)[0])
+    labels, valids = [], []
+    for i in range(runs):
+        pos, prev = np.asarray(feats["pos"][i]), np.asarray(feats["prev_pos"][i])
+        xy = np.concatenate([prev[:, :, :1], pos], axis=2)  # (Q, 2, L + 1, 2)
+        start = np.asarray(feats["start_pos"][i])[:, :, 0] if "start_pos" in feats else None
+        live.batch = session * runs + i
+        print(f"feedback session {session + 1}, run {i}: label {xy.shape[0]} pairs at {live.url or '(starting)'}",
+              flush=True)
+        label, valid = ask_human(live, {"xy": xy, "start_pos": start}, timeout=timeout)
+        labels.append(label)
+        valids.append(valid)
+    return jax.jit(trainer.apply)(states, x, jnp.asarray(np.stack(labels)), jnp.asarray(np.stack(valids)),
+                                  jax.random.fold_in(key, 1))
+
+
+def train_group(group: str, resume: bool = False, progress: bool = True, stop_after_chunks: int | None = None,
+                live: Any = None) -> Any:
+    """Train (or continue) every run of a group directory, chunk by chunk.
+
+    With TEACHER=human, chunks also end at every feedback step and `live` (a labeling LiveSession,
+    made here if not given) serves that session's queries to a person.
+    """
     cfg, runs = load_group(group)
     trainer = make_trainer(cfg)
     init, chunk = trainer.jitted()
@@ -198,8 +232,17 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
         bar = tqdm(total=total * cfg.num_envs, initial=step * cfg.num_envs, unit="step", dynamic_ncols=True,
                    desc=f"{cfg.env}/{cfg.method} x{len(runs)}")
     chunks = 0
+    human_steps = sorted(trainer.feedback_steps) if trainer.human else []
+    own_live = trainer.human and live is None
+    if own_live:
+        from hasd_jax.labeling.live import LiveSession
+
+        live = LiveSession(os.path.join(group, "labeling_live"), trainer.env.room, env=cfg.env)
     while step < total:
-        n = min(size, total - step)
+        if step in human_steps and int(np.asarray(states.reward.sessions)[0]) <= human_steps.index(step):
+            states = human_session(trainer, states, step, live)
+        upcoming = [s for s in human_steps if s > step]
+        n = min(size, total - step, (upcoming[0] - step) if upcoming else total)
         t0 = time.time()
         states, m = chunk(states, step, n)
         jax.block_until_ready(states)
@@ -232,6 +275,8 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
             break
     if bar is not None:
         bar.close()
+    if own_live:
+        live.close()
     return trainer, states
 
 

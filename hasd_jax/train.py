@@ -41,7 +41,13 @@ class RunState:
 
 
 def resolve_teacher(name: str, env) -> Any:
-    """The simulated teacher: '' means the env's own ground truth."""
+    """The simulated teacher: '' means the env's own ground truth.
+
+    'human' labels come from a person at chunk boundaries (runner.py); the ground truth is kept as
+    the module's teacher only for diagnostics.
+    """
+    if name == "human":
+        return teachers.get_teacher(env.room.teacher)
     if name.startswith("learned:"):
         from hasd_jax.labeling.learned import load_learned_teacher
 
@@ -178,7 +184,7 @@ class Trainer:
         keep = jnp.where(last, 0.0, 1.0)
         rs = rs.replace(env=env_state, z=z, alpha=alpha, buf=buf, ep_return=rs.ep_return * keep,
                         ep_cost=rs.ep_cost * keep)
-        if self.method.reward_model:
+        if self.method.reward_model and not self.human:
             is_fb = jnp.any(step == jnp.asarray(self.feedback_steps, jnp.int32))
             reward = jax.lax.cond(is_fb, lambda r: preference.feedback_session(self.rew_m, r, rs.buf, k_fb),
                                   lambda r: r, rs.reward)
@@ -197,6 +203,23 @@ class Trainer:
 
         (states, _), metrics = jax.lax.scan(body, (states, jnp.asarray(step0, jnp.int32)), None, length=length)
         return states, metrics
+
+    @property
+    def human(self) -> bool:
+        """Labels from a person: sessions run between chunks (runner.py), not inside the scan."""
+        return self.method.reward_model and self.cfg.feedback.teacher == "human"
+
+    def propose(self, states: RunState, key: jax.Array):
+        """Every run's query pairs for an outside teacher: (x, feats), batched over runs."""
+        keys = jax.random.split(key, jax.tree.leaves(states.run_alpha)[0].shape[0])
+        return jax.vmap(lambda r, b, k: preference.propose_queries(self.rew_m, r, b, k))(states.reward, states.buf, keys)
+
+    def apply(self, states: RunState, x, label, valid, key: jax.Array) -> RunState:
+        """Add outside labels (batched over runs) and retrain each run's ensemble."""
+        keys = jax.random.split(key, label.shape[0])
+        reward = jax.vmap(lambda r, xi, li, vi, k: preference.apply_labels(self.rew_m, r, xi, li, vi, k))(
+            states.reward, x, label, valid, keys)
+        return states.replace(reward=reward)
 
     def init_runs(self, keys: jax.Array, alphas: jax.Array) -> RunState:
         return jax.vmap(self.init)(keys, alphas)
