@@ -97,13 +97,25 @@ def _manager(group: str):
                                  options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True))
 
 
+def _nonempty(tree: Any) -> dict:
+    """The tree's leaves with elements, keyed by position: orbax refuses zero-size arrays, which
+    MJX's Data has (e.g. `act` for a model without activations)."""
+    return {str(i): x for i, x in enumerate(jax.tree.leaves(tree)) if int(np.prod(x.shape)) > 0}
+
+
+def _refill(abstract: Any, payload: dict) -> Any:
+    leaves, treedef = jax.tree.flatten(abstract)
+    out = [payload[str(i)] if str(i) in payload else jnp.zeros(a.shape, a.dtype) for i, a in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, out)
+
+
 def save_checkpoint(group: str, step: int, states: Any) -> None:
     """Orbax writes to a temporary folder and renames it when complete, so a kill never leaves a
     partial checkpoint that looks finished."""
     import orbax.checkpoint as ocp
 
     mngr = _manager(group)
-    mngr.save(step, args=ocp.args.StandardSave(states))
+    mngr.save(step, args=ocp.args.StandardSave(_nonempty(states)))
     mngr.wait_until_finished()
     mngr.close()
 
@@ -119,7 +131,8 @@ def restore_checkpoint(group: str, abstract: Any) -> tuple[int, Any] | None:
         mngr.close()
         return None
     try:
-        states = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+        payload = mngr.restore(step, args=ocp.args.StandardRestore(_nonempty(abstract)))
+        states = _refill(abstract, payload)
     except Exception as e:
         raise ConfigError(f"broken checkpoint {group}/checkpoints/{step}: {type(e).__name__}") from None
     finally:
