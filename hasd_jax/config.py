@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-METHODS = ("lsd", "hasd", "ahasd")
+METHODS = ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl")
 SELECTIONS = ("uniform", "disagreement", "entropy")
 PRESETS = ("quick", "paper")
 AHASD_ALPHAS = (1.0, 0.5, 0.2, 0.1, 0.0)
@@ -94,8 +94,9 @@ class TrainConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
-    smerl_threshold: float = 0.0  # SMERL: R* - eps, the return above which the bonus is given
-    smerl_weight: float = 10.0
+    smerl_epsilon: float = 0.1  # SMERL: bonus on episodes with return >= R* - eps |R*|
+    smerl_weight: float = 10.0  # SMERL's w
+    smerl_bonus: str = "dsd"  # the diversity bonus: 'dsd' (over LSD, as the paper) or 'diayn' 
 
     # ---------------------------------------------------------------------------------
     @property
@@ -113,7 +114,7 @@ class TrainConfig:
 
     @property
     def uses_feedback(self) -> bool:
-        return self.method in ("hasd", "ahasd", "smerl_pbrl", "cdp")
+        return self.method in ("hasd", "ahasd", "smerl_pbrl")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -233,3 +234,5 @@ def validate(cfg: TrainConfig) -> None:
         _check(last < cfg.steps, f"feedback schedule does not fit: the last session is at step {last} but the run "
                                  f"has {cfg.steps} steps (lower feedback.sessions/frequency/start or raise steps)")
     _check(cfg.buffer_size >= 2 * cfg.num_envs, "buffer_size too small")
+    _check(cfg.smerl_bonus in ("dsd", "diayn"), f"smerl_bonus must be 'dsd' or 'diayn', got {cfg.smerl_bonus!r}")
+    _check(cfg.smerl_epsilon >= 0 and cfg.smerl_weight >= 0, "smerl_epsilon and smerl_weight must be >= 0")

@@ -23,6 +23,9 @@ class Method:
     alpha_sampled: bool  # alpha is drawn per episode from the alpha set
     compose: Callable[[Parts, jax.Array], jax.Array]  # (parts, alpha_eff) -> reward
     description: str = ""
+    discriminator: bool = False  # DIAYN's q(z | s') is trained
+    needs_gt: bool = False  # uses the env's ground-truth reward (complete information)
+    pred_returns: bool = False  # keeps each episode's predicted return under r_psi
 
 
 def _lsd(parts: Parts, alpha: jax.Array) -> jax.Array:
@@ -34,6 +37,22 @@ def _hasd(parts: Parts, alpha: jax.Array) -> jax.Array:
     return alpha * parts["pref"] + parts["dsd"]
 
 
+def _diayn(parts: Parts, alpha: jax.Array) -> jax.Array:
+    return parts["diayn"]
+
+
+def _smerl(parts: Parts, alpha: jax.Array) -> jax.Array:
+    """SMERL: r_gt + w * 1[R_gt(episode) >= R* - eps] * r_skill (r_skill = r_DSD, over LSD)."""
+    near_optimal = (parts["ep_return"] >= parts["threshold"]).astype(jnp.float32)
+    return parts["gt"] + parts["weight"] * near_optimal * parts["bonus"]
+
+
+def _smerl_pbrl(parts: Parts, alpha: jax.Array) -> jax.Array:
+    """SMERL+PbRL: r_psi in place of r_gt, and the episode's predicted return in place of R_gt."""
+    near_optimal = (parts["pred_return"] >= parts["threshold"]).astype(jnp.float32)
+    return parts["pref"] + parts["weight"] * near_optimal * parts["bonus"]
+
+
 METHODS: Dict[str, Method] = {
     "lsd": Method("lsd", phi=True, reward_model=False, alpha_input=False, alpha_sampled=False, compose=_lsd,
                   description="LSD/DSD skills, no human information"),
@@ -41,6 +60,13 @@ METHODS: Dict[str, Method] = {
                    description="HaSD: alpha * r_psi + r_DSD with a fixed alpha per run"),
     "ahasd": Method("ahasd", phi=True, reward_model=True, alpha_input=True, alpha_sampled=True, compose=_hasd,
                     description="alpha-HaSD: alpha drawn per episode and fed to the policy and critics"),
+    "diayn": Method("diayn", phi=False, reward_model=False, alpha_input=False, alpha_sampled=False, compose=_diayn,
+                    discriminator=True, description="DIAYN with continuous z and a Gaussian discriminator"),
+    "smerl": Method("smerl", phi=True, reward_model=False, alpha_input=False, alpha_sampled=False, compose=_smerl,
+                    needs_gt=True, description="SMERL with the true reward, LSD bonus on near-optimal episodes"),
+    "smerl_pbrl": Method("smerl_pbrl", phi=True, reward_model=True, alpha_input=False, alpha_sampled=False,
+                         compose=_smerl_pbrl, pred_returns=True,
+                         description="SMERL with r_psi learned from preferences in place of the true reward"),
 }
 
 

@@ -22,6 +22,7 @@ class Replay:
     z: jax.Array  # (C, z_dim)
     alpha: jax.Array  # (C,)
     ep_return: jax.Array  # (C,): the env's ground-truth return, written when the episode ends
+    pred_return: jax.Array  # (C,): the return under r_psi (SMERL+PbRL), rewritten after each session
     episodes: jax.Array  # int32 scalar: episodes started so far (all envs)
     num_envs: int = struct.field(pytree_node=False, default=1)
 
@@ -45,6 +46,7 @@ def init_replay(capacity: int, horizon: int, obs_dim: int, act_dim: int, z_dim: 
         z=jnp.zeros((capacity, z_dim), jnp.float32),
         alpha=jnp.zeros((capacity,), jnp.float32),
         ep_return=jnp.zeros((capacity,), jnp.float32),
+        pred_return=jnp.zeros((capacity,), jnp.float32),
         episodes=jnp.zeros((), jnp.int32),
         num_envs=num_envs,
     )
@@ -83,7 +85,7 @@ def end_episodes(buf: Replay, returns: jax.Array) -> Replay:
 
 
 def maybe_turn_over(buf: Replay, now: jax.Array, returns: jax.Array, obs0: jax.Array, z: jax.Array,
-                    alpha: jax.Array) -> Replay:
+                    alpha: jax.Array, pred_returns: jax.Array | None = None) -> Replay:
     """`end_episodes` + `start_episodes` where `now`, else unchanged, without a `lax.cond`.
 
     Masked scatters of a few values keep the multi-megabyte buffer out of any conditional, which
@@ -95,7 +97,9 @@ def maybe_turn_over(buf: Replay, now: jax.Array, returns: jax.Array, obs0: jax.A
     def put(arr, idx, new):
         return arr.at[idx].set(jnp.where(now, new, arr[idx]))
 
+    pred = buf.pred_return if pred_returns is None else put(buf.pred_return, cur, pred_returns)
     return buf.replace(
+        pred_return=pred,
         ep_return=put(buf.ep_return, cur, returns),
         obs=buf.obs.at[nxt, 0].set(jnp.where(now, obs0, buf.obs[nxt, 0])),
         z=put(buf.z, nxt, z),
@@ -128,8 +132,15 @@ def sample_transitions(buf: Replay, key: jax.Array, shape: tuple) -> Dict[str, j
         "z": buf.z[ep],
         "alpha": buf.alpha[ep],
         "ep_return": buf.ep_return[ep],
+        "pred_return": buf.pred_return[ep],
         "feats": {k: v[ep, t] for k, v in buf.feats.items()},
     }
+
+
+def complete_mask(buf: Replay) -> jax.Array:
+    """(C,) True for slots holding a completed episode."""
+    age = (buf.episodes - buf.num_envs - 1 - jnp.arange(buf.capacity)) % buf.capacity
+    return age < num_complete(buf)
 
 
 def sample_segments(buf: Replay, key: jax.Array, num: int, length: int, recent: int) -> Dict[str, jax.Array]:

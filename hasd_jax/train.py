@@ -22,7 +22,7 @@ from envs_mjx import teachers
 from hasd_jax import preference, replay, tqc
 from hasd_jax.config import TrainConfig
 from hasd_jax.methods import Method, get_method
-from hasd_jax.skills import lsd
+from hasd_jax.skills import diayn, lsd
 
 
 @struct.dataclass
@@ -37,6 +37,7 @@ class RunState:
     sac: tqc.SACState
     phi: lsd.PhiState
     reward: Any  # preference.RewardState or None
+    disc: Any  # diayn.DiscState or None
     run_alpha: jax.Array  # HaSD's fixed alpha for this run
 
 
@@ -71,6 +72,9 @@ class Trainer:
     feedback_steps: tuple[int, ...]  # scan steps at which a session runs
     update_start: int  # first scan step with gradient updates
     random_until: int  # scan steps with uniform random actions
+    uses_phi: bool  # LSD's phi is trained
+    uses_disc: bool  # DIAYN's discriminator is trained
+    gt_teacher: Any  # the env's ground-truth reward (SMERL's complete information)
 
     # -------------------------------------------------------------------------------------
     def policy_obs(self, obs: jax.Array, z: jax.Array, alpha: jax.Array) -> jax.Array:
@@ -107,9 +111,22 @@ class Trainer:
         phi = lsd.init_phi(self.phi_m, k_phi, cfg.skill.dual_lambda0)
         reward = (preference.init_reward(self.rew_m, k_rew, self.obs_dim + self.act_dim)
                   if self.method.reward_model else None)
+        disc = diayn.init_disc(self.phi_m, jax.random.fold_in(k_phi, 1)) if self.uses_disc else None
         zeros = jnp.zeros((cfg.num_envs,))
         return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
-                        sac=sac, phi=phi, reward=reward, run_alpha=jnp.asarray(run_alpha, jnp.float32))
+                        sac=sac, phi=phi, reward=reward, disc=disc, run_alpha=jnp.asarray(run_alpha, jnp.float32))
+
+    def episode_pred_returns(self, reward_params, buf: replay.Replay, slots: jax.Array) -> jax.Array:
+        """Sum of r_psi over whole stored episodes (SMERL+PbRL's R_hat(tau))."""
+        x = jnp.concatenate([buf.obs[slots, :-1], buf.action[slots]], -1)
+        return jnp.sum(preference.predict(self.rew_m, reward_params, x), -1)
+
+    def relabel_pred_returns(self, rs: RunState) -> RunState:
+        """After a session r_psi changed: recompute every stored episode's predicted return."""
+        slots = jnp.arange(rs.buf.capacity).reshape(-1, 1)
+        pred = jax.lax.map(lambda sl: self.episode_pred_returns(rs.reward.params, rs.buf, sl), slots,
+                           batch_size=256).reshape(-1)
+        return rs.replace(buf=rs.buf.replace(pred_return=pred))
 
     # -------------------------------------------------------------------------------------
     def reward_parts(self, rs: RunState, batch: dict) -> dict:
@@ -117,12 +134,28 @@ class Trainer:
         shape = batch["obs"].shape[:-1]
         flat = lambda x: x.reshape((-1, x.shape[-1]))  # noqa: E731
         parts = {}
-        if self.method.phi:
+        if self.uses_phi:
             parts["dsd"] = lsd.skill_reward(self.phi_m, rs.phi.params, flat(batch["obs"]), flat(batch["next_obs"]),
                                             flat(batch["z"])).reshape(shape)
         if self.method.reward_model:
             x = jnp.concatenate([batch["obs"], batch["action"]], -1)
             parts["pref"] = preference.predict(self.rew_m, rs.reward.params, x)
+        if self.uses_disc:
+            parts["diayn"] = diayn.diayn_reward(self.phi_m, rs.disc.params, flat(batch["next_obs"]),
+                                                flat(batch["z"])).reshape(shape)
+        if self.method.name.startswith("smerl"):
+            cfg = self.cfg
+            parts["bonus"] = parts["diayn"] if cfg.smerl_bonus == "diayn" else parts["dsd"]
+            parts["weight"] = jnp.asarray(cfg.smerl_weight, jnp.float32)
+            if self.method.needs_gt:
+                parts["gt"] = self.gt_teacher(batch["feats"])
+                best = self.env.room.alignment_bounds[1]  # R*: the env's simulated optimum
+                parts["ep_return"] = batch["ep_return"]
+            else:
+                pr = jnp.where(replay.complete_mask(rs.buf), rs.buf.pred_return, -jnp.inf)
+                best = jnp.max(pr)  # R_hat*: the best predicted episode return in the buffer
+                parts["pred_return"] = batch["pred_return"]
+            parts["threshold"] = best - cfg.smerl_epsilon * jnp.abs(best)
         return parts
 
     def _update(self, rs: RunState, key: jax.Array):
@@ -131,12 +164,16 @@ class Trainer:
         batch = replay.sample_transitions(rs.buf, k_batch, (cfg.sac.utd, cfg.sac.batch_size))
         metrics = {}
         phi = rs.phi
-        if self.method.phi:
+        if self.uses_phi:
             for i in range(cfg.skill.phi_updates):
                 j = i % cfg.sac.utd
                 phi, pm = lsd.phi_update(self.phi_m, phi, batch["obs"][j], batch["next_obs"][j], batch["z"][j])
             metrics.update(pm)
-        rs = rs.replace(phi=phi)
+        disc = rs.disc
+        if self.uses_disc:
+            disc, dm = diayn.disc_update(self.phi_m, disc, batch["next_obs"][0], batch["z"][0])
+            metrics.update(dm)
+        rs = rs.replace(phi=phi, disc=disc)
         parts = self.reward_parts(rs, batch)
         alpha = batch["alpha"] if self.method.alpha_sampled else jnp.broadcast_to(rs.run_alpha, batch["alpha"].shape)
         if self.method.reward_model:
@@ -151,11 +188,11 @@ class Trainer:
         sac, sm = tqc.update_block(self.sac_m, rs.sac, sac_batch, r, k_sac, cfg.sac.policy_delay)
         metrics.update(sm)
         metrics["policy_reward"] = jnp.mean(r)
-        return (sac, phi), metrics
+        return (sac, phi, disc), metrics
 
     def _no_update(self, rs: RunState, key: jax.Array):
         shapes = jax.eval_shape(self._update, rs, key)[1]
-        return (rs.sac, rs.phi), jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
+        return (rs.sac, rs.phi, rs.disc), jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
 
     def step(self, rs: RunState, step: jax.Array):
         """One env step of one run; `step` is the (unbatched) scan step."""
@@ -177,7 +214,12 @@ class Trainer:
         last = t == self.horizon - 1
         z, alpha, env_state = jax.lax.cond(last, lambda k: self._draw_episode(k, rs.run_alpha),
                                            lambda k: (rs.z, rs.alpha, rs.env), k_ep)
-        buf = replay.maybe_turn_over(rs.buf, last, rs.ep_return, env_state.obs, z, alpha)
+        pred = None
+        if self.method.pred_returns:
+            pred = jax.lax.cond(last, lambda: self.episode_pred_returns(rs.reward.params, rs.buf,
+                                                                        replay.current_slots(rs.buf)),
+                                lambda: jnp.zeros((E,)))
+        buf = replay.maybe_turn_over(rs.buf, last, rs.ep_return, env_state.obs, z, alpha, pred)
         nan = jnp.full((), jnp.nan)
         ep_metrics = {"episode_return": jnp.where(last, jnp.mean(rs.ep_return), nan),
                       "episode_cost": jnp.where(last, jnp.mean(rs.ep_cost), nan)}
@@ -186,11 +228,19 @@ class Trainer:
                         ep_cost=rs.ep_cost * keep)
         if self.method.reward_model and not self.human:
             is_fb = jnp.any(step == jnp.asarray(self.feedback_steps, jnp.int32))
-            reward = jax.lax.cond(is_fb, lambda r: preference.feedback_session(self.rew_m, r, rs.buf, k_fb),
-                                  lambda r: r, rs.reward)
-            rs = rs.replace(reward=reward)
-        (sac, phi), upd_metrics = jax.lax.cond(step >= self.update_start, self._update, self._no_update, rs, k_upd)
-        rs = rs.replace(sac=sac, phi=phi)
+            if self.method.pred_returns:
+                def session(rs):
+                    rs = rs.replace(reward=preference.feedback_session(self.rew_m, rs.reward, rs.buf, k_fb))
+                    return self.relabel_pred_returns(rs)
+
+                rs = jax.lax.cond(is_fb, session, lambda r: r, rs)
+            else:
+                reward = jax.lax.cond(is_fb, lambda r: preference.feedback_session(self.rew_m, r, rs.buf, k_fb),
+                                      lambda r: r, rs.reward)
+                rs = rs.replace(reward=reward)
+        (sac, phi, disc), upd_metrics = jax.lax.cond(step >= self.update_start, self._update, self._no_update, rs,
+                                                     k_upd)
+        rs = rs.replace(sac=sac, phi=phi, disc=disc)
         return rs, {**ep_metrics, **upd_metrics}
 
     def chunk(self, states: RunState, step0: jax.Array, length: int):
@@ -246,9 +296,13 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
         fb = tuple(int(math.ceil((f.start + k * f.frequency) / E)) for k in range(f.sessions))
     random_until = int(math.ceil(cfg.sac.learning_starts / E))
     update_start = max(random_until, horizon)  # at least one complete episode in the buffer
+    smerl = method.name.startswith("smerl")
+    uses_disc = method.discriminator or (smerl and cfg.smerl_bonus == "diayn")
+    uses_phi = method.phi and not (smerl and cfg.smerl_bonus == "diayn")
     return Trainer(cfg=cfg, env=env, method=method, sac_m=sac_m, phi_m=phi_m, rew_m=rew_m, obs_dim=obs_dim,
                    act_dim=act_dim, horizon=horizon, feedback_steps=fb, update_start=update_start,
-                   random_until=random_until)
+                   random_until=random_until, uses_phi=uses_phi, uses_disc=uses_disc,
+                   gt_teacher=teachers.get_teacher(env.room.teacher))
 
 
 def run_table(cfg: TrainConfig) -> list[dict]:
