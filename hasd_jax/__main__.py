@@ -1,5 +1,3 @@
-import sys
+from hasd_jax.cli import _exit, main
 
-from hasd_jax.cli import main
-
-sys.exit(main())
+_exit(main())

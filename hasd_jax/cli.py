@@ -144,5 +144,15 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def _exit(code: int) -> None:
+    """Exit without interpreter-shutdown noise: after an error, orbax's background threads can print
+    tracebacks while the interpreter tears down, which would bury the one error line."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if code != 0:
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit(main())

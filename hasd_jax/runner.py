@@ -268,8 +268,6 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
                 _append_jsonl(os.path.join(group, r["name"], "metrics.jsonl"),
                               {"step": step * cfg.num_envs, "status": "failed", "reason": bad})
             raise RunFailed(f"training stopped at step {step * cfg.num_envs}: {bad}; last good checkpoint kept in {group}/checkpoints")
-        if chunks % cfg.checkpoint_every == 0 or step >= total:
-            save_checkpoint(group, step * cfg.num_envs, states)
         sps = n * cfg.num_envs / elapsed
         reward_state = states.reward
         for i, r in enumerate(runs):
@@ -280,6 +278,10 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
                 rec["reward_accuracy"] = float(reward_state.accuracy[i])
                 rec["reward_labels"] = int(reward_state.data.valid[i].sum())
             _append_jsonl(os.path.join(group, r["name"], "metrics.jsonl"), rec)
+        # Metrics first, then the checkpoint: a kill in between leaves lines newer than the
+        # checkpoint, which resume drops and recomputes; the other order would lose a line.
+        if chunks % cfg.checkpoint_every == 0 or step >= total:
+            save_checkpoint(group, step * cfg.num_envs, states)
         if bar is not None:
             bar.update(n * cfg.num_envs)
             bar.set_postfix(sps=f"{sps:,.0f}")

@@ -68,7 +68,7 @@ def test_resume_after_sigkill_is_exact(tmp_path):
 
 
 def test_nan_guard_names_module_and_keeps_last_checkpoint(tmp_path):
-    cmd = _train_cmd(tmp_path, "nan", steps=1600) + ["sac.critic_lr=1e38", "sac.learning_starts=800"]
+    cmd = _train_cmd(tmp_path, "nan", steps=1600) + ["sac.critic_lr=1e38", "sac.learning_starts=800", "feedback.sessions=1"]
     p = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=600)
     assert p.returncode == 3, p.stderr[-2000:]
     last = p.stderr.strip().splitlines()[-1]
