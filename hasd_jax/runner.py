@@ -170,18 +170,10 @@ def _truncate_jsonl(path: str, last_step: int) -> None:
     """Drop lines logged after the checkpoint being resumed (they are recomputed identically)."""
     if not os.path.exists(path):
         return
-    keep = []
-    with open(path) as f:
-        for line in f:
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a line cut by a kill
-            if rec.get("step", 0) <= last_step and "status" not in rec:
-                keep.append(line if line.endswith("\n") else line + "\n")
+    keep = [rec for rec in _read_jsonl(path) if rec.get("step", 0) <= last_step]
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
-        f.writelines(keep)
+        f.writelines(json.dumps(rec) + "\n" for rec in keep)
     os.replace(tmp, path)
 
 
@@ -338,6 +330,7 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
 
 
 def _read_jsonl(path: str) -> list[dict]:
+    """Metric lines of a run, skipping status lines and a last line cut by a kill."""
     if not os.path.exists(path):
         return []
     out = []
