@@ -12,7 +12,6 @@ OUT     ?= runs
 NAME    ?=
 TEACHER ?=
 RUN     ?=
-NAME_EXP ?=
 SCALE   ?= quick
 PORT    ?=
 ANNOTATOR ?=
@@ -25,7 +24,7 @@ TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS)
 	$(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(STEPS),--steps $(STEPS)) $(if $(NAME),--name $(NAME)) \
 	$(if $(TEACHER),--teacher $(TEACHER))
 
-.PHONY: install install-test browser train eval test bench bench-rooms label reward-model clean
+.PHONY: install install-test browser train eval test bench bench-rooms experiment label reward-model clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -55,6 +54,10 @@ bench: install  ## throughput of the full step vs a bare TQC loop (run it on a G
 
 bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
 	$(BIN)/python -m experiments.bench_rooms --out results/bench/rooms_$(shell date +%Y%m%d).json
+
+experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|paper -> results/<NAME>/<SCALE>/
+	@test -n "$(NAME)" || (echo "error: give NAME=<experiment>" >&2; exit 2)
+	$(BIN)/python -m experiments.nav2d $(NAME) --scale $(SCALE)
 
 label: install  ## make label RUN=runs/nav2d/hasd/<name>/<run> [PORT=8765 ANNOTATOR=me]
 	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)

@@ -1,0 +1,186 @@
+"""The paper's Nav2D experiments, one entry each: `python -m experiments.nav2d NAME --scale smoke|quick|paper`.
+
+Each writes results/<name>/: metrics.csv (one row per run and evaluated alpha), figure.png, and
+command.txt (the exact command). Runs go through the public runner API (one vmapped group per
+method/setting), so every run directory is a normal one under --runs.
+
+Scales: `smoke` (seconds-to-minutes, for the tests), `quick` (the CPU preset), `paper` (the appendix
+preset; a GPU). CDP is not implemented yet, so it is absent from the method lists.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+from typing import Any
+
+import numpy as np
+
+from hasd_jax import evaluate, plots, runner
+from hasd_jax.config import make_config
+
+SMOKE = {"sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden": (32, 32), "sac.batch_size": 64,
+         "sac.learning_starts": 1000, "feedback.start": 2000, "feedback.frequency": 1000, "feedback.sessions": 4,
+         "feedback.queries": 16, "feedback.max_epochs": 10, "chunk": 6000, "buffer_size": 100_000,
+         "eval_skills": 100}
+ALL_METHODS = ("diayn", "lsd", "smerl", "smerl_pbrl", "hasd")
+BUDGETS = (40, 80, 160, 320, 640, 1280)
+
+
+def _cfg(scale: str, env: str, method: str, seeds: int, **overrides: Any):
+    if scale == "smoke":
+        return make_config(env, method, "quick", steps=6000, num_envs=8, seeds=seeds, **{**SMOKE, **overrides})
+    return make_config(env, method, "paper" if scale == "paper" else "quick", seeds=seeds, **overrides)
+
+
+def _budget_overrides(scale: str, budget: int) -> dict:
+    """A total budget spread over the preset's sessions (at least one query per session)."""
+    sessions = 4 if scale == "smoke" else 10 if scale == "paper" else 6
+    return {"feedback.queries": max(1, budget // sessions)}
+
+
+def train_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
+    """Train one vmapped group and evaluate it; returns one row per (run, alpha)."""
+    group = runner.create_group(cfg, out, tag, overwrite=True)
+    trainer, states = runner.train_group(group, progress=False)
+    res = runner.evaluate_group(group, trainer, states, alphas=alphas)
+    rows = []
+    for name, m in res.items():
+        base = {"tag": tag, "run": name, "method": cfg.method, "env": cfg.env, "seed": m["seed"], "steps": cfg.steps}
+        if "per_alpha" in m:
+            for a, pm in m["per_alpha"].items():
+                rows.append({**base, "alpha": float(a), **_scalars(pm), "group": group})
+        else:
+            rows.append({**base, "alpha": m["alpha"], **_scalars(m), "group": group})
+    return rows
+
+
+def _scalars(m: dict) -> dict:
+    keys = ("coverage", "coverage_norm", "alignment", "alignment_norm", "hazard_rate", "skills_in_hazard")
+    return {k: m[k] for k in keys}
+
+
+def write_csv(path: str, rows: list[dict]) -> None:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def pareto_figure(path: str, rows: list[dict], label_key: str = "label", title: str = "") -> float:
+    """Points (alignment_norm, coverage_norm) per label, the approximate front; returns its hypervolume."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for lab in dict.fromkeys(r[label_key] for r in rows):
+        pts = [(r["alignment_norm"], r["coverage_norm"]) for r in rows if r[label_key] == lab]
+        ax.scatter(*zip(*pts), label=str(lab), s=25)
+    pts = [(r["alignment_norm"], r["coverage_norm"]) for r in rows]
+    front = evaluate.pareto_front(pts)
+    ax.plot(front[:, 0], front[:, 1], "k--", lw=1, label="front")
+    ax.set_xlabel("alignment (normalised)")
+    ax.set_ylabel("coverage (normalised)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    plots._save(fig, path)
+    return evaluate.hypervolume_2d(pts)
+
+
+def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
+    """One skills panel per row (its first-seed rollouts, filtered by alpha where given)."""
+    import envs_mjx
+
+    panels = []
+    room = None
+    for r in rows:
+        roll = evaluate.load_rollouts(os.path.join(r["group"], r["run"], "eval", "rollouts.npz"))
+        sel = np.isclose(roll["alpha"], r["alpha"]) if "alpha" in roll and np.ptp(roll["alpha"]) > 0 else slice(None)
+        panels.append((f"{r[title_key]}", roll["agent_xy"][sel], roll["z"][sel]))
+        room = envs_mjx.make(r["env"]).room
+    plots.skills_figure(path, panels, room)
+
+
+def experiment(name: str, scale: str, seeds: int, results: str, runs: str) -> list[dict]:
+    out = os.path.join(runs, "experiments", name, scale)
+    rows: list[dict] = []
+    if name == "nav2d_skill_sets":
+        for m in ALL_METHODS:
+            rows += train_eval(out, m, _cfg(scale, "nav2d", m, seeds))
+        first = [next(r for r in rows if r["method"] == m) for m in ALL_METHODS]
+        skills_panels(os.path.join(results, "figure.png"), first, "method")
+    elif name == "nav2d_alpha":
+        rows += train_eval(out, "ahasd", _cfg(scale, "nav2d", "ahasd", seeds))
+        skills_panels(os.path.join(results, "figure.png"), [r for r in rows if r["seed"] == rows[0]["seed"]], "alpha")
+    elif name == "nav2d_alpha_generalisation":
+        cfg = _cfg(scale, "nav2d", "ahasd", seeds)
+        rows += train_eval(out, "ahasd", cfg, alphas=(0.0, 0.1, 0.2, 0.5, 1.0, 0.4, 0.7, 0.8, -1.0, 1.5, 2.0))
+        for r in rows:
+            r["kind"] = ("seen" if r["alpha"] in cfg.alpha_set else
+                         "interpolation" if 0 <= r["alpha"] <= 1 else "extrapolation")
+        picks = [r for r in rows if r["seed"] == rows[0]["seed"] and r["alpha"] in (0.4, 0.7, 0.8, -1.0, 1.5, 2.0)]
+        skills_panels(os.path.join(results, "figure.png"), picks, "alpha")
+    elif name == "nav2d_pareto":
+        for m in ALL_METHODS:
+            rows += train_eval(out, m, _cfg(scale, "nav2d", m, seeds))
+        rows += train_eval(out, "ahasd", _cfg(scale, "nav2d", "ahasd", seeds))
+        for r in rows:
+            r["label"] = r["method"] if r["method"] != "ahasd" else f"a-HaSD {r['alpha']:g}"
+        hv = pareto_figure(os.path.join(results, "figure.png"), rows, title="Nav2D Pareto front")
+        rows.append({"tag": "all", "hypervolume": hv})
+    elif name in ("nav2d_budget", "nav2d_query_selection"):
+        if name == "nav2d_budget":
+            settings = [(m, b, "uniform") for m in ("hasd", "smerl_pbrl", "ahasd") for b in BUDGETS]
+        else:
+            settings = [("hasd", b, s) for s in ("uniform", "disagreement", "entropy") for b in (40, 160, 640)]
+        hv_rows = []
+        for m, b, sel in settings:
+            cfg = _cfg(scale, "nav2d", m, seeds, **{**_budget_overrides(scale, b), "feedback.selection": sel})
+            got = train_eval(out, f"{m}_{sel}_b{b}", cfg)
+            for r in got:
+                r.update(budget=b, selection=sel, label=f"{m} {sel} {b}")
+            rows += got
+            for seed in sorted({r["seed"] for r in got}):
+                pts = [(r["alignment_norm"], r["coverage_norm"]) for r in got if r["seed"] == seed]
+                hv_rows.append({"method": m, "selection": sel, "budget": b, "seed": seed,
+                                "hypervolume": evaluate.hypervolume_2d(pts)})
+        pareto_figure(os.path.join(results, "figure.png"), rows, title=name)
+        write_csv(os.path.join(results, "hypervolume.csv"), hv_rows)
+    elif name == "nav2d_conflicting":
+        for env in ("nav2d_north_east", "nav2d_stack3"):
+            rows += [dict(r, preference=env) for r in train_eval(out, env, _cfg(scale, env, "ahasd", seeds),
+                                                                  alphas=(0.0, 0.2, 0.5))]
+        skills_panels(os.path.join(results, "figure.png"), [r for r in rows if r["seed"] == rows[0]["seed"]], "alpha")
+    else:
+        raise ValueError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
+    write_csv(os.path.join(results, "metrics.csv"), rows)
+    return rows
+
+
+EXPERIMENTS = ("nav2d_skill_sets", "nav2d_alpha", "nav2d_pareto", "nav2d_budget", "nav2d_conflicting",
+               "nav2d_alpha_generalisation", "nav2d_query_selection")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", choices=EXPERIMENTS)
+    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "paper"))
+    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (paper)")
+    p.add_argument("--results", default=None, help="default: results/<name>/<scale>")
+    p.add_argument("--runs", default="runs")
+    a = p.parse_args(argv)
+    seeds = a.seeds or {"smoke": 1, "quick": 2, "paper": 5}[a.scale]
+    results = a.results or os.path.join("results", a.name, a.scale)
+    os.makedirs(results, exist_ok=True)
+    with open(os.path.join(results, "command.txt"), "w") as f:
+        f.write("python -m experiments.nav2d " + " ".join(argv if argv is not None else sys.argv[1:]) + "\n")
+    experiment(a.name, a.scale, seeds, results, a.runs)
+    print(f"wrote {results}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
