@@ -229,11 +229,13 @@ class Trainer:
         if self.method.reward_model and not self.human:
             is_fb = jnp.any(step == jnp.asarray(self.feedback_steps, jnp.int32))
             if self.method.pred_returns:
-                def session(rs):
-                    rs = rs.replace(reward=preference.feedback_session(self.rew_m, rs.reward, rs.buf, k_fb))
-                    return self.relabel_pred_returns(rs)
+                # Only the (C,) predicted returns leave the cond, never the buffer itself.
+                def session(r):
+                    r = preference.feedback_session(self.rew_m, r, rs.buf, k_fb)
+                    return r, self.relabel_pred_returns(rs.replace(reward=r)).buf.pred_return
 
-                rs = jax.lax.cond(is_fb, session, lambda r: r, rs)
+                reward, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.buf.pred_return), rs.reward)
+                rs = rs.replace(reward=reward, buf=rs.buf.replace(pred_return=pred))
             else:
                 reward = jax.lax.cond(is_fb, lambda r: preference.feedback_session(self.rew_m, r, rs.buf, k_fb),
                                       lambda r: r, rs.reward)
