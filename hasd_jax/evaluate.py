@@ -17,19 +17,28 @@ from envs_mjx.core import RoomSpec
 from hasd_jax import tqc
 
 
+def make_rollout(trainer):
+    """The jitted rollout of `trainer`'s env and policy: (actor_params, key, z, alpha) -> arrays.
+
+    Build it once per trainer and pass it to `rollout_skills`, so every run and alpha of a group
+    reuses one compilation.
+    """
+    return jax.jit(lambda params, key, z, alpha: _rollout(trainer, params, key, z, alpha, trainer.horizon))
+
+
 def rollout_skills(trainer, actor_params, key: jax.Array, num: int, alpha: float | None = None,
-                   z: jax.Array | None = None) -> dict[str, np.ndarray]:
+                   z: jax.Array | None = None, rollout=None) -> dict[str, np.ndarray]:
     """Roll out `num` skills z ~ N(0, I) with the mean action for one episode each.
 
     Returns xy (num, T+1, 2) of the coverage object (agent, or box in Push-Room), agent_xy, z,
     alpha (num,), gt_reward (num, T), cost (num, T) and box_xy where the env has a box.
     """
-    env, T = trainer.env, trainer.horizon
     kz, kr = jax.random.split(key)
     if z is None:
         z = jax.random.normal(kz, (num, trainer.cfg.skill.z_dim))
     a = jnp.full((num,), 0.0 if alpha is None else alpha, jnp.float32)
-    return jax.device_get(_rollout(trainer, actor_params, kr, z, a, T))
+    rollout = rollout or make_rollout(trainer)
+    return jax.device_get(rollout(actor_params, kr, z, a))
 
 
 def _rollout(trainer, actor_params, key, z, alpha, T):
@@ -61,7 +70,7 @@ def _rollout(trainer, actor_params, key, z, alpha, T):
         return res
 
     keys = jax.random.split(key, z.shape[0])
-    out = jax.jit(jax.vmap(one))(keys, z, alpha)
+    out = jax.vmap(one)(keys, z, alpha)
     out["xy"] = out.get("box_xy", out["agent_xy"]) if trainer.env.room.coverage_key == "box" else out["agent_xy"]
     out["z"] = z
     out["alpha"] = alpha

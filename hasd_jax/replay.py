@@ -79,14 +79,10 @@ def add_step(buf: Replay, t: jax.Array, action: jax.Array, next_obs: jax.Array,
     )
 
 
-def end_episodes(buf: Replay, returns: jax.Array) -> Replay:
-    """Record the finished episodes' returns (before `start_episodes` opens the next ones)."""
-    return buf.replace(ep_return=buf.ep_return.at[current_slots(buf)].set(returns))
-
-
 def maybe_turn_over(buf: Replay, now: jax.Array, returns: jax.Array, obs0: jax.Array, z: jax.Array,
                     alpha: jax.Array, pred_returns: jax.Array | None = None) -> Replay:
-    """`end_episodes` + `start_episodes` where `now`, else unchanged, without a `lax.cond`.
+    """Record the finished episodes' returns and open the next ones (as `start_episodes`) where
+    `now`, else unchanged, without a `lax.cond`.
 
     Masked scatters of a few values keep the multi-megabyte buffer out of any conditional, which
     XLA would otherwise copy on every step.

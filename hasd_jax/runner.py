@@ -304,15 +304,18 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         states = restored[1]
     eval_alphas = alphas if alphas is not None else (tuple(cfg.alpha_set) if trainer.method.alpha_input else None)
     results = {}
+    rollout = evaluate.make_rollout(trainer)
     for i, r in enumerate(runs):
         actor = jax.tree.map(lambda x: x[i], states.sac.actor)
         key = jax.random.PRNGKey(10_000 + r["seed"])
         run_dir = os.path.join(group, r["name"])
         os.makedirs(os.path.join(run_dir, "eval"), exist_ok=True)
         if eval_alphas is None:
-            parts = [(None, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=r["alpha"]))]
+            parts = [(None, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=r["alpha"],
+                                                    rollout=rollout))]
         else:
-            parts = [(a, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=a)) for a in eval_alphas]
+            parts = [(a, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=a, rollout=rollout))
+                     for a in eval_alphas]
         merged = {k: np.concatenate([p[k] for _, p in parts], 0) for k in parts[0][1]}
         evaluate.save_rollouts(os.path.join(run_dir, "eval", "rollouts.npz"), merged)
         metrics = evaluate.metrics_from_rollouts(merged, trainer.env.room)

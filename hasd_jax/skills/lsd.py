@@ -57,30 +57,24 @@ def phi_input(m: PhiModules, obs: jax.Array) -> jax.Array:
     return obs[..., jnp.asarray(m.index)] if len(m.index) != obs.shape[-1] else obs
 
 
+def _delta(m: PhiModules, params, obs: jax.Array, next_obs: jax.Array):
+    """(phi inputs of s, of s', phi(s') - phi(s)), with one forward pass over both."""
+    x, xn = phi_input(m, obs), phi_input(m, next_obs)
+    both = m.net.apply(params, jnp.concatenate([x, xn], 0))
+    n = obs.shape[0]
+    return x, xn, both[n:] - both[:n]
+
+
 def skill_reward(m: PhiModules, params, obs: jax.Array, next_obs: jax.Array, z: jax.Array) -> jax.Array:
     """r_DSD = (phi(s') - phi(s))^T z."""
-    x = jnp.concatenate([phi_input(m, obs), phi_input(m, next_obs)], 0)
-    p = m.net.apply(params, x)
-    n = obs.shape[0]
-    return jnp.sum((p[n:] - p[:n]) * z, axis=-1)
-
-
-def constraint(m: PhiModules, params, obs: jax.Array, next_obs: jax.Array) -> jax.Array:
-    """Per-transition slack min(eps, d(s,s')^2 - ||dphi||^2), both as means over their dims."""
-    x, xn = phi_input(m, obs), phi_input(m, next_obs)
-    p, pn = m.net.apply(params, x), m.net.apply(params, xn)
-    dist = jnp.mean((xn - x) ** 2, axis=-1)
-    return jnp.minimum(m.eps, dist - jnp.mean((pn - p) ** 2, axis=-1))
+    return jnp.sum(_delta(m, params, obs, next_obs)[2] * z, axis=-1)
 
 
 def phi_update(m: PhiModules, s: PhiState, obs, next_obs, z) -> tuple[PhiState, dict]:
     lam = jnp.exp(s.log_lambda)
 
     def loss_fn(params):
-        x, xn = phi_input(m, obs), phi_input(m, next_obs)
-        both = m.net.apply(params, jnp.concatenate([x, xn], 0))
-        n = obs.shape[0]
-        dphi = both[n:] - both[:n]
+        x, xn, dphi = _delta(m, params, obs, next_obs)
         r = jnp.sum(dphi * z, axis=-1)
         cst = jnp.minimum(m.eps, jnp.mean((xn - x) ** 2, -1) - jnp.mean(dphi**2, -1))
         return -jnp.mean(r + lam * cst), (jnp.mean(r), jnp.mean(cst))
