@@ -231,7 +231,7 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
                 _truncate_jsonl(os.path.join(group, r["name"], "metrics.jsonl"), step * cfg.num_envs)
     if states is None:
         states = init(keys, alphas)
-    total, size = cfg.scan_steps, max(1, cfg.chunk // cfg.num_envs)
+    total = trainer.total_steps
     bar = None
     if progress:
         from tqdm import tqdm
@@ -239,7 +239,7 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
         bar = tqdm(total=total * cfg.num_envs, initial=step * cfg.num_envs, unit="step", dynamic_ncols=True,
                    desc=f"{cfg.env}/{cfg.method} x{len(runs)}")
     chunks = 0
-    human_steps = sorted(trainer.feedback_steps) if trainer.human else []
+    human_steps = trainer.human_steps
     own_live = trainer.human and live is None
     if own_live:
         from hasd_jax.labeling.live import LiveSession
@@ -248,8 +248,7 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
     while step < total:
         if step in human_steps and int(np.asarray(states.reward.sessions)[0]) <= human_steps.index(step):
             states = human_session(trainer, states, step, live)
-        upcoming = [s for s in human_steps if s > step]
-        n = min(size, total - step, (upcoming[0] - step) if upcoming else total)
+        n = trainer.next_chunk(step)
         t0 = time.time()
         states, m = chunk(states, step, n)
         jax.block_until_ready(states)

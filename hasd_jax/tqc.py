@@ -135,12 +135,17 @@ def actor_update(m: SACModules, s: SACState, obs, key):
     return s.replace(actor=actor, actor_opt=actor_opt, log_alpha=log_alpha, alpha_opt=alpha_opt), (loss, -jnp.mean(logp))
 
 
+MAX_UNROLLED_GROUPS = 4
+
+
 def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, key: jax.Array,
                  policy_delay: int) -> tuple[SACState, dict]:
     """`utd` critic steps, with an actor + temperature step after every `policy_delay`-th.
 
-    batch: obs / action / next_obs with a leading (utd, B) shape; rewards (utd, B). The scan runs
-    over groups of `policy_delay` critic steps, the steps inside a group are unrolled.
+    batch: obs / action / next_obs with a leading (utd, B) shape; rewards (utd, B). Up to
+    `MAX_UNROLLED_GROUPS` groups of `policy_delay` critic steps are unrolled in Python (paper
+    settings: 2), since on GPU every iteration of an inner loop costs a device-to-host sync; more
+    groups are scanned to keep compile times bounded.
     """
     utd = rewards.shape[0]
     groups = utd // policy_delay
@@ -161,7 +166,14 @@ def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, ke
         s, (aloss, entropy) = actor_update(m, s, b["obs"][-1], k[-1])
         return s, {"critic_loss": jnp.mean(jnp.stack(closses)), "actor_loss": aloss, "entropy": entropy}
 
-    s, metrics = jax.lax.scan(group, s, xs)
-    metrics = jax.tree.map(jnp.mean, metrics)
+    if groups <= MAX_UNROLLED_GROUPS:
+        outs = []
+        for g in range(groups):
+            s, out = group(s, jax.tree.map(lambda x: x[g], xs))
+            outs.append(out)
+        metrics = jax.tree.map(lambda *v: jnp.mean(jnp.stack(v)), *outs)
+    else:
+        s, metrics = jax.lax.scan(group, s, xs)
+        metrics = jax.tree.map(jnp.mean, metrics)
     metrics["alpha_ent"] = jnp.exp(s.log_alpha)
     return s, metrics

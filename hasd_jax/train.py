@@ -194,10 +194,9 @@ class Trainer:
         shapes = jax.eval_shape(self._update, rs, key)[1]
         return (rs.sac, rs.phi, rs.disc), jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
 
-    def step(self, rs: RunState, step: jax.Array):
-        """One env step of one run; `step` is the (unbatched) scan step."""
-        cfg = self.cfg
-        E = cfg.num_envs
+    def _collect(self, rs: RunState, step: jax.Array):
+        """Act, step the envs and write the transition; returns the state and the step's other keys."""
+        E = self.cfg.num_envs
         t = step % self.horizon
         key, k_act, k_rand, k_ep, k_fb, k_upd = jax.random.split(rs.key, 6)
         pobs = self.policy_obs(rs.env.obs, rs.z, rs.alpha)
@@ -209,16 +208,27 @@ class Trainer:
         buf = replay.add_step(rs.buf, t, action, env_state.obs, feats)
         rs = rs.replace(key=key, env=env_state, buf=buf, ep_return=rs.ep_return + env_state.reward,
                         ep_cost=rs.ep_cost + env_state.info["cost"])
-        # Episode turn-over: only the small new-episode draw sits in a cond; the buffer writes are
-        # masked scatters (a buffer passed through a cond is copied every step).
-        last = t == self.horizon - 1
-        z, alpha, env_state = jax.lax.cond(last, lambda k: self._draw_episode(k, rs.run_alpha),
-                                           lambda k: (rs.z, rs.alpha, rs.env), k_ep)
+        return rs, (k_ep, k_fb, k_upd)
+
+    def _turn_over(self, rs: RunState, last, key: jax.Array):
+        """Close the episodes and open new ones where `last` (a traced bool, or True when the caller
+        knows statically that this is an episode's final step: then no cond at all).
+
+        Only the small new-episode draw sits in a cond; the buffer writes are masked scatters (a
+        buffer passed through a cond is copied every step).
+        """
+        E = self.cfg.num_envs
+        static_last = last is True
+        if static_last:
+            z, alpha, env_state = self._draw_episode(key, rs.run_alpha)
+        else:
+            z, alpha, env_state = jax.lax.cond(last, lambda k: self._draw_episode(k, rs.run_alpha),
+                                               lambda k: (rs.z, rs.alpha, rs.env), key)
         pred = None
         if self.method.pred_returns:
-            pred = jax.lax.cond(last, lambda: self.episode_pred_returns(rs.reward.params, rs.buf,
-                                                                        replay.current_slots(rs.buf)),
-                                lambda: jnp.zeros((E,)))
+            ep_pred = lambda: self.episode_pred_returns(rs.reward.params, rs.buf, replay.current_slots(rs.buf))  # noqa: E731
+            pred = ep_pred() if static_last else jax.lax.cond(last, ep_pred, lambda: jnp.zeros((E,)))
+        last = jnp.asarray(last)
         buf = replay.maybe_turn_over(rs.buf, last, rs.ep_return, env_state.obs, z, alpha, pred)
         nan = jnp.full((), jnp.nan)
         ep_metrics = {"episode_return": jnp.where(last, jnp.mean(rs.ep_return), nan),
@@ -226,35 +236,125 @@ class Trainer:
         keep = jnp.where(last, 0.0, 1.0)
         rs = rs.replace(env=env_state, z=z, alpha=alpha, buf=buf, ep_return=rs.ep_return * keep,
                         ep_cost=rs.ep_cost * keep)
-        if self.method.reward_model and not self.human:
-            is_fb = jnp.any(step == jnp.asarray(self.feedback_steps, jnp.int32))
-            if self.method.pred_returns:
-                # Only the (C,) predicted returns leave the cond, never the buffer itself.
-                def session(r):
-                    r = preference.feedback_session(self.rew_m, r, rs.buf, k_fb)
-                    return r, self.relabel_pred_returns(rs.replace(reward=r)).buf.pred_return
+        return rs, ep_metrics
 
-                reward, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.buf.pred_return), rs.reward)
-                rs = rs.replace(reward=reward, buf=rs.buf.replace(pred_return=pred))
-            else:
-                reward = jax.lax.cond(is_fb, lambda r: preference.feedback_session(self.rew_m, r, rs.buf, k_fb),
-                                      lambda r: r, rs.reward)
-                rs = rs.replace(reward=reward)
-        (sac, phi, disc), upd_metrics = jax.lax.cond(step >= self.update_start, self._update, self._no_update, rs,
-                                                     k_upd)
-        rs = rs.replace(sac=sac, phi=phi, disc=disc)
+    def _feedback(self, rs: RunState, step: jax.Array, key: jax.Array) -> RunState:
+        """The simulated teacher's session, inside the jit, at the scheduled scan steps."""
+        if not self.method.reward_model or self.human:
+            return rs
+        is_fb = jnp.any(step == jnp.asarray(self.feedback_steps, jnp.int32))
+        if self.method.pred_returns:
+            # Only the (C,) predicted returns leave the cond, never the buffer itself.
+            def session(r):
+                r = preference.feedback_session(self.rew_m, r, rs.buf, key)
+                return r, self.relabel_pred_returns(rs.replace(reward=r)).buf.pred_return
+
+            reward, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.buf.pred_return), rs.reward)
+            return rs.replace(reward=reward, buf=rs.buf.replace(pred_return=pred))
+        reward = jax.lax.cond(is_fb, lambda r: preference.feedback_session(self.rew_m, r, rs.buf, key),
+                              lambda r: r, rs.reward)
+        return rs.replace(reward=reward)
+
+    def _learn(self, rs: RunState, key: jax.Array, updates):
+        """The phi / discriminator / SAC updates: a cond on the traced `updates`, or none when static."""
+        if updates is True:
+            mods, metrics = self._update(rs, key)
+        elif updates is False:
+            mods, metrics = self._no_update(rs, key)
+        else:
+            mods, metrics = jax.lax.cond(updates, self._update, self._no_update, rs, key)
+        sac, phi, disc = mods
+        return rs.replace(sac=sac, phi=phi, disc=disc), metrics
+
+    def step(self, rs: RunState, step: jax.Array):
+        """One env step of one run at any scan step (`step` is unbatched): the general path, with
+        the episode end, feedback and learning start decided by conds on `step`."""
+        rs, (k_ep, k_fb, k_upd) = self._collect(rs, step)
+        rs, ep_metrics = self._turn_over(rs, step % self.horizon == self.horizon - 1, k_ep)
+        rs = self._feedback(rs, step, k_fb)
+        rs, upd_metrics = self._learn(rs, k_upd, step >= self.update_start)
         return rs, {**ep_metrics, **upd_metrics}
 
+    def _inner_step(self, rs: RunState, step: jax.Array, updates: bool):
+        """A step known (statically) not to end an episode and to update or not: no cond at all."""
+        rs, (_, _, k_upd) = self._collect(rs, step)
+        rs, upd_metrics = self._learn(rs, k_upd, updates)
+        nan = jnp.full((), jnp.nan)
+        return rs, {"episode_return": nan, "episode_cost": nan, **upd_metrics}
+
+    def _final_step(self, rs: RunState, step: jax.Array, updates: bool):
+        """An episode's last step: turn-over without a cond, the feedback cond, then the updates."""
+        rs, (k_ep, k_fb, k_upd) = self._collect(rs, step)
+        rs, ep_metrics = self._turn_over(rs, True, k_ep)
+        rs = self._feedback(rs, step, k_fb)
+        rs, upd_metrics = self._learn(rs, k_upd, updates)
+        return rs, {**ep_metrics, **upd_metrics}
+
+    def _episode(self, states: RunState, step0: jax.Array, updates: bool):
+        """One whole episode of every run: T - 1 cond-free steps, then the final step."""
+        inner = jax.vmap(partial(self._inner_step, updates=updates), in_axes=(0, None))
+        final = jax.vmap(partial(self._final_step, updates=updates), in_axes=(0, None))
+
+        def body(carry, _):
+            s, step = carry
+            s, m = inner(s, step)
+            return (s, step + 1), m
+
+        (states, step), m_inner = jax.lax.scan(body, (states, step0), None, length=self.horizon - 1)
+        states, m_last = final(states, step)
+        metrics = jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]], 0), m_inner, m_last)
+        return states, metrics
+
     def chunk(self, states: RunState, step0: jax.Array, length: int):
-        """`length` scan steps of every run (states batched over runs)."""
+        """`length` scan steps of every run (states batched over runs).
+
+        When `length` is a whole number of episodes (and `step0` an episode boundary, which every
+        caller in this package keeps) the chunk scans over episodes: the episode end, the learning
+        start and all but the feedback check are then static, so the only per-step control flow
+        left is the scan itself (each `lax.cond` costs a device-to-host sync on GPU). Other lengths
+        take the general per-step path; both give the same results.
+        """
+        step0 = jnp.asarray(step0, jnp.int32)
+        T = self.horizon
+        if length % T == 0 and self.update_start % T == 0:
+            def episode(carry, _):
+                states, step = carry
+                states, m = jax.lax.cond(step >= self.update_start, partial(self._episode, updates=True),
+                                         partial(self._episode, updates=False), states, step)
+                return (states, step + T), m
+
+            (states, _), metrics = jax.lax.scan(episode, (states, step0), None, length=length // T)
+            return states, jax.tree.map(lambda x: x.reshape((length,) + x.shape[2:]), metrics)
 
         def body(carry, _):
             states, step = carry
             states, metrics = jax.vmap(self.step, in_axes=(0, None))(states, step)
             return (states, step + 1), metrics
 
-        (states, _), metrics = jax.lax.scan(body, (states, jnp.asarray(step0, jnp.int32)), None, length=length)
+        (states, _), metrics = jax.lax.scan(body, (states, step0), None, length=length)
         return states, metrics
+
+    @property
+    def total_steps(self) -> int:
+        """Scan steps of a run: `steps / num_envs`, rounded up to whole episodes."""
+        return -(-self.cfg.scan_steps // self.horizon) * self.horizon
+
+    @property
+    def chunk_steps(self) -> int:
+        """Scan steps per jitted call: `chunk / num_envs`, rounded to whole episodes (at least one)."""
+        return max(1, round(self.cfg.chunk / self.cfg.num_envs / self.horizon)) * self.horizon
+
+    def next_chunk(self, step: int) -> int:
+        """Length of the chunk starting at `step`: up to `chunk_steps`, ending at the run's end and,
+        with a human teacher, at the next session (both episode boundaries)."""
+        ends = [self.total_steps] + [s for s in self.human_steps if s > step]
+        return min(self.chunk_steps, min(ends) - step)
+
+    @property
+    def human_steps(self) -> list[int]:
+        """Scan steps before which a human session runs: right after the scheduled session step
+        (an episode's last step), i.e. at an episode boundary."""
+        return [s + 1 for s in self.feedback_steps] if self.human else []
 
     @property
     def human(self) -> bool:
@@ -294,10 +394,13 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
     if method.reward_model:
         rew_m = preference.make_reward(cfg.feedback, resolve_teacher(cfg.feedback.teacher, env))
         f = cfg.feedback
-        # A session runs at the first scan step whose env steps reach start + k * frequency.
-        fb = tuple(int(math.ceil((f.start + k * f.frequency) / E)) for k in range(f.sessions))
+        # A session runs at the end of the episode in which the env steps reach start + k * frequency
+        # (at most one episode late), so it never needs a per-step check.
+        fb = tuple(_episode_end(int(math.ceil((f.start + k * f.frequency) / E)), horizon) for k in range(f.sessions))
     random_until = int(math.ceil(cfg.sac.learning_starts / E))
-    update_start = max(random_until, horizon)  # at least one complete episode in the buffer
+    # At least one complete episode in the buffer; rounded up to an episode boundary so whole
+    # episodes either update at every step or at none.
+    update_start = -(-max(random_until, horizon) // horizon) * horizon
     smerl = method.name.startswith("smerl")
     uses_disc = method.discriminator or (smerl and cfg.smerl_bonus == "diayn")
     uses_phi = method.phi and not (smerl and cfg.smerl_bonus == "diayn")
@@ -305,6 +408,11 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
                    act_dim=act_dim, horizon=horizon, feedback_steps=fb, update_start=update_start,
                    random_until=random_until, uses_phi=uses_phi, uses_disc=uses_disc,
                    gt_teacher=teachers.get_teacher(env.room.teacher))
+
+
+def _episode_end(step: int, horizon: int) -> int:
+    """The first scan step >= `step` that is an episode's last step."""
+    return step + (horizon - 1 - step % horizon)
 
 
 def run_table(cfg: TrainConfig) -> list[dict]:
@@ -324,10 +432,9 @@ def train(cfg: TrainConfig, progress: bool = False) -> tuple[Trainer, RunState, 
     trainer = make_trainer(cfg)
     init, chunk = trainer.jitted()
     states = init(*run_keys_and_alphas(cfg))
-    total, size = cfg.scan_steps, max(1, cfg.chunk // cfg.num_envs)
     logs, step = [], 0
-    while step < total:
-        n = min(size, total - step)
+    while step < trainer.total_steps:
+        n = trainer.next_chunk(step)
         states, m = chunk(states, step, n)
         step += n
         logs.append(summarise(m, step * cfg.num_envs))

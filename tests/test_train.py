@@ -52,3 +52,23 @@ def test_ahasd_samples_alpha_per_episode_from_the_set():
 def test_lsd_has_no_reward_model():
     trainer, states, logs = train.train(_cfg("lsd"))
     assert states.reward is None and "pref_reward" not in logs[-1]
+
+
+def test_episode_scan_equals_the_per_step_path():
+    """Chunks of whole episodes scan over episodes (no per-step conds); any other length takes the
+    general per-step path. Both must give the same run: same keys, same updates, same sessions."""
+    cfg = _cfg(**{"sac.learning_starts": 100, "feedback.start": 400, "feedback.frequency": 300})
+    trainer = train.make_trainer(cfg)
+    T = trainer.horizon
+    assert trainer.update_start == T and all(s % T == T - 1 for s in trainer.feedback_steps)
+    init, chunk = trainer.jitted()
+    keys, alphas = train.run_keys_and_alphas(cfg)
+    n = 4 * T  # crosses the learning start and both feedback sessions (scan steps 149 and 224)
+    a, ma = chunk(init(keys, alphas), 0, n)
+    b, mb1 = chunk(init(keys, alphas), 0, n - 1)
+    b, mb2 = chunk(b, n - 1, 1)
+    assert int(a.reward.sessions[0]) == 2
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(ma["critic_loss"][T:n - 1]), np.asarray(mb1["critic_loss"][T:]), rtol=1e-5)
+    assert np.all(np.isnan(np.asarray(ma["critic_loss"][:T])))  # no updates before the learning start
