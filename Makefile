@@ -49,8 +49,8 @@ eval: install  ## make eval RUN=runs/nav2d/hasd/<name>
 test: install-test  ## CPU smoke and correctness tests
 	CI=$${CI:-1} $(BIN)/python -m pytest -q -n 2 --dist loadfile tests
 
-bench: install  ## throughput of the full step vs a bare TQC loop (run it on a GPU)
-	$(BIN)/python -m experiments.bench --runs 1,5,25 --steps 2000 --out results/bench/nav2d_$(shell date +%Y%m%d).json
+bench: install  ## bare-TQC ceiling, full step at 1/5/25/125 runs, fast preset, Hazard-Room Point 1/256 envs (GPU)
+	$(BIN)/python -m experiments.bench --out results/bench/bench_$(shell date +%Y%m%d).json
 
 bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
 	$(BIN)/python -m experiments.bench_rooms --out results/bench/rooms_$(shell date +%Y%m%d).json

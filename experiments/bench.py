@@ -1,19 +1,29 @@
-"""Throughput of the full HaSD training step beside a bare TQC update loop in the same process.
+"""Throughput of the full training step beside a bare TQC update loop in the same process.
 
-The ratio (critic updates/s inside the full step) / (bare critic updates/s) is the figure that
-transfers between cards; absolute numbers are reported with the device they ran on.
+The ratio (critic updates/s inside the full step) / (bare critic updates/s at the same batch and
+run count) is the figure that transfers between cards; absolute numbers are reported with the
+device they ran on. `make bench` runs the whole list in one process:
 
-    python -m experiments.bench --runs 1,5,25 --steps 2000 --out results/bench/nav2d.json
+- the bare-TQC ceiling and the full Nav2D HaSD step (paper preset) at 1, 5, 25 and 125 vmapped runs,
+  with the state memory per run and the largest run batch that fits the card;
+- the same step through the general per-step path (per-step conds), for the gain of the episode scan;
+- the `fast` preset (16 envs per run, 4096 batch);
+- Hazard-Room Point's full HaSD step (paper preset) at 1 and 256 envs per run.
+
+    python -m experiments.bench --out results/bench/bench.json            # the full list (GPU)
+    python -m experiments.bench --runs 1 --steps 150 --no-rooms --out /tmp/b.json   # CPU smoke
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import sys
 import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hasd_jax import tqc
 from hasd_jax.config import make_config
@@ -21,7 +31,7 @@ from hasd_jax.train import make_trainer, run_keys_and_alphas
 
 
 def bare_tqc(cfg, obs_dim: int, act_dim: int, runs: int, updates: int) -> float:
-    """Critic+actor updates/s of `update_block` alone on fixed random batches (the ceiling)."""
+    """Critic updates/s of `update_block` alone on fixed random batches (the ceiling)."""
     m = tqc.make_sac(cfg.sac, act_dim)
     B, U = cfg.sac.batch_size, cfg.sac.utd
     keys = jax.random.split(jax.random.PRNGKey(0), runs)
@@ -45,56 +55,100 @@ def bare_tqc(cfg, obs_dim: int, act_dim: int, runs: int, updates: int) -> float:
     return steps * U * runs / (time.perf_counter() - t)
 
 
-def full_step(env: str, method: str, runs: int, steps: int, preset: str = "paper", **overrides) -> dict:
-    """Env-steps/s of the whole training step (env, buffer, phi, reward model, UTD updates)."""
-    seeds = runs
-    cfg = make_config(env, method, preset, seeds=seeds, **{"sac.learning_starts": 1000, **overrides})
+def _tree_bytes(tree) -> int:
+    return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(tree)))
+
+
+def full_step(env: str, method: str, runs: int, steps: int, preset: str = "paper", per_step_path: bool = False,
+              **overrides) -> dict:
+    """Env-steps/s of the whole training step (env, buffer, phi, reward model, UTD updates).
+
+    `steps` (scan steps) is rounded to whole episodes; `per_step_path` times one step fewer, which
+    sends the chunk through the general path with its per-step conds.
+    """
+    cfg = make_config(env, method, preset, seeds=runs, **{"sac.learning_starts": 1000, **overrides})
     tr = make_trainer(cfg)
+    T = tr.horizon
+    steps = max(1, round(steps / T)) * T
+    n = steps - 1 if per_step_path else steps
     init, chunk = tr.jitted()
     states = init(*run_keys_and_alphas(cfg))
-    warm = tr.update_start + 10
-    states, _ = chunk(states, 0, warm)  # fill past learning_starts (also compiles)
-    jax.block_until_ready(states)
-    states, _ = chunk(states, warm, steps)  # compile the timed length
+    state_bytes = _tree_bytes(states)
+    states, _ = chunk(states, 0, tr.update_start)  # fill past learning_starts
     jax.block_until_ready(states)
     t = time.perf_counter()
-    states, _ = chunk(states, warm + steps, steps)
+    states, _ = chunk(states, tr.update_start, n)  # compile the timed length (and run it once)
+    jax.block_until_ready(states)
+    compile_and_first = time.perf_counter() - t
+    t = time.perf_counter()
+    states, _ = chunk(states, tr.update_start + steps, n)
     jax.block_until_ready(states)
     dt = time.perf_counter() - t
-    sps = steps * cfg.num_envs / dt
-    return {"env": env, "method": method, "runs": runs, "num_envs": cfg.num_envs, "env_steps_per_s_per_run": sps,
-            "env_steps_per_s_total": sps * runs, "critic_updates_per_s_total": steps * cfg.sac.utd * runs / dt,
-            "cfg": cfg, "obs_dim": tr.policy_obs_dim, "act_dim": tr.act_dim}
+    sps = n * cfg.num_envs / dt
+    mem = jax.devices()[0].memory_stats() or {}
+    return {"env": env, "method": method, "preset": preset, "runs": runs, "num_envs": cfg.num_envs,
+            "batch_size": cfg.sac.batch_size, "utd": cfg.sac.utd, "path": "per-step" if per_step_path else "episode",
+            "env_steps_per_s_per_run": sps, "env_steps_per_s_total": sps * runs,
+            "critic_updates_per_s_total": n * cfg.sac.utd * runs / dt, "compile_plus_first_s": compile_and_first,
+            "state_mb_per_run": state_bytes / runs / 2**20, "peak_device_mb": mem.get("peak_bytes_in_use", 0) / 2**20,
+            "device_limit_mb": mem.get("bytes_limit", 0) / 2**20, "cfg": cfg, "obs_dim": tr.policy_obs_dim,
+            "act_dim": tr.act_dim}
 
 
-def main(env: str = "nav2d", runs: list[int] = (1,), steps: int = 2000, out: str | None = None,
-         method: str = "hasd", preset: str = "paper") -> list[dict]:
-    rows = []
-    dev = str(jax.devices()[0])
-    for r in runs:
-        res = full_step(env, method, r, steps, preset)
-        cfg = res.pop("cfg")
-        ceiling = bare_tqc(cfg, res.pop("obs_dim"), res.pop("act_dim"), r, steps * cfg.sac.utd)
-        res.update(bare_tqc_updates_per_s=ceiling, ratio_to_bare=res["critic_updates_per_s_total"] / ceiling,
-                   device=dev, backend=jax.default_backend(), preset=preset)
-        rows.append(res)
-        print(f"{env} {method} runs={r:4d}  {res['env_steps_per_s_per_run']:9.0f} env-steps/s/run  "
-              f"{res['critic_updates_per_s_total']:9.0f} updates/s total  bare {ceiling:9.0f}  "
-              f"ratio {res['ratio_to_bare']:.2f}  [{dev}]", flush=True)
-    if out:
-        os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-        with open(out, "w") as f:
-            json.dump(rows, f, indent=2)
+def bench_row(env: str, method: str, runs: int, steps: int, preset: str, ceilings: dict, **kw) -> dict:
+    res = full_step(env, method, runs, steps, preset, **kw)
+    cfg = res.pop("cfg")
+    obs_dim, act_dim = res.pop("obs_dim"), res.pop("act_dim")
+    ck = (env, preset, runs, cfg.sac.batch_size)
+    if ck not in ceilings:
+        ceilings[ck] = bare_tqc(cfg, obs_dim, act_dim, runs, max(400, steps) * cfg.sac.utd)
+    ceiling = ceilings[ck]
+    res.update(bare_tqc_updates_per_s=ceiling, ratio_to_bare=res["critic_updates_per_s_total"] / ceiling,
+               ceiling_env_steps_per_s_per_run=ceiling / runs / cfg.sac.utd * cfg.num_envs,
+               device=str(jax.devices()[0]), device_kind=jax.devices()[0].device_kind, backend=jax.default_backend())
+    if res["device_limit_mb"]:
+        res["max_runs_estimate"] = int(0.9 * res["device_limit_mb"] / max(res["state_mb_per_run"], 1e-9))
+    print(f"{env:<18} {preset:<5} runs={runs:4d} envs={cfg.num_envs:4d} {res['path']:<8} "
+          f"{res['env_steps_per_s_per_run']:9.0f} env-steps/s/run  {res['critic_updates_per_s_total']:9.0f} upd/s  "
+          f"bare {ceiling:9.0f}  ratio {res['ratio_to_bare']:.2f}  {res['state_mb_per_run']:.0f} MB/run  "
+          f"compile {res['compile_plus_first_s']:.0f}s", flush=True)
+    return res
+
+
+def main(runs: list[int] = (1, 5, 25, 125), steps: int = 1500, out: str | None = None, method: str = "hasd",
+         rooms: bool = True, fast: bool = True, per_step: bool = True) -> list[dict]:
+    """Every row in one process; the JSON is rewritten after each row, so a cut run keeps its rows."""
+    rows, ceilings = [], {}
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}", flush=True)
+    plan = [("nav2d", r, steps, "paper", {}) for r in runs]
+    if per_step:
+        plan.append(("nav2d", 1, steps, "paper", {"per_step_path": True}))
+    if fast:
+        plan.append(("nav2d", 1, max(150, steps // 8), "fast", {}))
+    if rooms:
+        room_steps = max(200, steps // 5)
+        plan += [("hazard_room_point", 1, room_steps, "paper", {}),
+                 ("hazard_room_point", 1, room_steps, "paper", {"num_envs": 256}),
+                 ("hazard_room_point", 1, room_steps, "fast", {})]
+    for env, r, n, preset, kw in plan:
+        rows.append(bench_row(env, method, r, n, preset, ceilings, **kw))
+        if out:
+            os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+            with open(out, "w") as f:
+                json.dump({"command": "python -m experiments.bench " + " ".join(sys.argv[1:]), "rows": rows}, f,
+                          indent=2)
     return rows
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--env", default="nav2d")
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--method", default="hasd")
-    p.add_argument("--preset", default="paper")
-    p.add_argument("--runs", default="1")
-    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--runs", default="1,5,25,125")
+    p.add_argument("--steps", type=int, default=1500, help="timed scan steps (rounded to whole episodes)")
     p.add_argument("--out", default=None)
+    p.add_argument("--no-rooms", action="store_true")
+    p.add_argument("--no-fast", action="store_true")
+    p.add_argument("--no-per-step", action="store_true")
     a = p.parse_args()
-    main(a.env, [int(x) for x in a.runs.split(",")], a.steps, a.out, a.method, a.preset)
+    main([int(x) for x in a.runs.split(",")], a.steps, a.out, a.method, not a.no_rooms, not a.no_fast,
+         not a.no_per_step)

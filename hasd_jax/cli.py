@@ -51,10 +51,11 @@ class Eval:
 class Bench:
     """Throughput of the full training step beside a bare TQC update loop (see experiments/bench.py)."""
 
-    env: str = "nav2d"
-    runs: str = "1"
-    steps: int = 2000
+    runs: str = "1,5,25,125"  # vmapped Nav2D runs to time
+    steps: int = 1500  # timed scan steps per row (rounded to whole episodes)
     out: Optional[str] = None
+    rooms: bool = True  # also Hazard-Room Point at 1 and 256 envs
+    fast: bool = True  # also the `fast` preset
 
 
 def parse_floats(text: str | None, what: str) -> tuple[float, ...] | None:
@@ -121,7 +122,7 @@ def cmd_bench(a: Bench) -> int:
     from experiments import bench
 
     runs = [int(x) for x in a.runs.split(",")]
-    bench.main(env=a.env, runs=runs, steps=a.steps, out=a.out)
+    bench.main(runs=runs, steps=a.steps, out=a.out, rooms=a.rooms, fast=a.fast)
     return 0
 
 

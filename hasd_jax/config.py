@@ -12,7 +12,8 @@ from typing import Any
 
 METHODS = ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl")
 SELECTIONS = ("uniform", "disagreement", "entropy")
-PRESETS = ("quick", "paper")
+PRESETS = ("quick", "paper", "fast")
+FAST_ENVS = 16  # envs per run in the `fast` preset
 AHASD_ALPHAS = (1.0, 0.5, 0.2, 0.1, 0.0)
 
 
@@ -136,6 +137,21 @@ def paper_preset(env: str) -> dict[str, Any]:
     )
 
 
+def fast_preset(env: str) -> dict[str, Any]:
+    """`paper` with 16 envs per run and the same gradient samples per env step.
+
+    One scan step collects 16 transitions and still makes `utd` = 4 critic updates, each on a
+    16x larger batch (4096, the paper's 4 x 256 samples per env step). On a GPU a 4096-batch update
+    costs about as much as a 256-batch one (both are latency-bound), and in the MJX rooms the 16
+    envs step in the time of one, so a run needs 16x fewer sequential steps. Feedback schedule,
+    learning start and buffer size stay in env steps, as in `paper`.
+    """
+    base = paper_preset(env)
+    base.update(num_envs=FAST_ENVS, chunk=base["chunk"] * 4,  # a chunk is seconds here: checkpoint less often
+                sac=replace(base["sac"], batch_size=base["sac"].batch_size * FAST_ENVS))
+    return base
+
+
 def quick_preset(env: str) -> dict[str, Any]:
     """A 2-core-CPU run of minutes that still shows the effects.
 
@@ -162,7 +178,7 @@ def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick",
     """Resolve a preset for `env`, apply overrides (nested ones as 'sac.utd' style keys), validate."""
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
-    values = (paper_preset if preset == "paper" else quick_preset)(env)
+    values = {"paper": paper_preset, "fast": fast_preset, "quick": quick_preset}[preset](env)
     values.update(env=env, method=method, preset=preset)
     nested: dict[str, dict[str, Any]] = {}
     for k, v in overrides.items():
