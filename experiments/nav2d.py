@@ -4,8 +4,10 @@ Each writes results/<name>/: metrics.csv (one row per run and evaluated alpha), 
 command.txt (the exact command). Runs go through the public runner API (one vmapped group per
 method/setting), so every run directory is a normal one under --runs.
 
-Scales: `smoke` (seconds-to-minutes, for the tests), `quick` (the CPU preset), `paper` (the appendix
-preset; a GPU). CDP is not implemented yet, so it is absent from the method lists.
+Scales: `smoke` (minutes, for the tests; the budget grids shrink to two budgets), `quick` (the CPU
+preset), `fast` and `paper` (those presets; a GPU). Experiments of one scale share their run groups
+under runs/experiments/<scale>/: a group already trained with the same config is re-evaluated, not
+retrained (nav2d_pareto after nav2d_skill_sets trains only alpha-HaSD).
 """
 from __future__ import annotations
 
@@ -21,30 +23,53 @@ from hasd_jax import evaluate, plots, runner
 from hasd_jax.config import make_config
 
 SMOKE = {"sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden": (32, 32), "sac.batch_size": 64,
-         "sac.learning_starts": 1000, "feedback.start": 2000, "feedback.frequency": 1000, "feedback.sessions": 4,
+         "sac.learning_starts": 1000, "feedback.start": 1500, "feedback.frequency": 600, "feedback.sessions": 4,
          "feedback.queries": 16, "feedback.max_epochs": 10, "chunk": 6000, "buffer_size": 100_000,
          "eval_skills": 100}
+SMOKE_STEPS = 4800
 ALL_METHODS = ("diayn", "lsd", "smerl", "smerl_pbrl", "hasd")
 BUDGETS = (40, 80, 160, 320, 640, 1280)
+SELECTION_BUDGETS = (40, 160, 640)
+SMOKE_BUDGETS = (40, 160)  # the smoke scale (CI) runs two budgets of each grid
 
 
 def _cfg(scale: str, env: str, method: str, seeds: int, **overrides: Any):
     if scale == "smoke":
-        return make_config(env, method, "quick", steps=6000, num_envs=8, seeds=seeds, **{**SMOKE, **overrides})
-    return make_config(env, method, "paper" if scale == "paper" else "quick", seeds=seeds, **overrides)
+        return make_config(env, method, "quick", steps=SMOKE_STEPS, num_envs=8, seeds=seeds, **{**SMOKE, **overrides})
+    return make_config(env, method, scale, seeds=seeds, **overrides)
 
 
 def _budget_overrides(scale: str, budget: int) -> dict:
     """A total budget spread over the preset's sessions (at least one query per session)."""
-    sessions = 4 if scale == "smoke" else 10 if scale == "paper" else 6
+    sessions = {"smoke": 4, "quick": 6}.get(scale, 10)
     return {"feedback.queries": max(1, budget // sessions)}
 
 
+DONE = "experiment_done.json"
+
+
+def _trained(group: str, cfg) -> bool:
+    """A group an earlier experiment trained to the end with this exact config."""
+    if not os.path.isfile(os.path.join(group, DONE)):
+        return False
+    try:
+        return runner.load_group(group)[0] == cfg
+    except Exception:  # a broken or foreign directory is retrained
+        return False
+
+
 def train_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
-    """Train one vmapped group and evaluate it; returns one row per (run, alpha)."""
-    group = runner.create_group(cfg, out, tag, overwrite=True)
-    trainer, states = runner.train_group(group, progress=False)
-    res = runner.evaluate_group(group, trainer, states, alphas=alphas)
+    """Train one vmapped group (or reuse it: experiments share their runs, so e.g. nav2d_pareto
+    after nav2d_skill_sets trains only alpha-HaSD) and evaluate it; one row per (run, alpha)."""
+    group = os.path.join(out, cfg.env, cfg.method, tag)
+    if _trained(group, cfg):
+        print(f"reusing {group}", flush=True)
+        res = runner.evaluate_group(group, alphas=alphas)
+    else:
+        group = runner.create_group(cfg, out, tag, overwrite=True)
+        trainer, states = runner.train_group(group, progress=False)
+        res = runner.evaluate_group(group, trainer, states, alphas=alphas)
+        evaluate.write_json(os.path.join(group, DONE), {"steps": cfg.steps})
     rows = []
     for name, m in res.items():
         base = {"tag": tag, "run": name, "method": cfg.method, "env": cfg.env, "seed": m["seed"], "steps": cfg.steps}
@@ -105,7 +130,7 @@ def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
 
 
 def experiment(name: str, scale: str, seeds: int, results: str, runs: str) -> list[dict]:
-    out = os.path.join(runs, "experiments", name, scale)
+    out = os.path.join(runs, "experiments", scale)  # shared by all experiments of a scale
     rows: list[dict] = []
     if name == "nav2d_skill_sets":
         for m in ALL_METHODS:
@@ -133,9 +158,11 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str) -> li
         rows.append({"tag": "all", "hypervolume": hv})
     elif name in ("nav2d_budget", "nav2d_query_selection"):
         if name == "nav2d_budget":
-            settings = [(m, b, "uniform") for m in ("hasd", "smerl_pbrl", "ahasd") for b in BUDGETS]
+            budgets = SMOKE_BUDGETS if scale == "smoke" else BUDGETS
+            settings = [(m, b, "uniform") for m in ("hasd", "smerl_pbrl", "ahasd") for b in budgets]
         else:
-            settings = [("hasd", b, s) for s in ("uniform", "disagreement", "entropy") for b in (40, 160, 640)]
+            budgets = SMOKE_BUDGETS if scale == "smoke" else SELECTION_BUDGETS
+            settings = [("hasd", b, s) for s in ("uniform", "disagreement", "entropy") for b in budgets]
         hv_rows = []
         for m, b, sel in settings:
             cfg = _cfg(scale, "nav2d", m, seeds, **{**_budget_overrides(scale, b), "feedback.selection": sel})
@@ -167,12 +194,13 @@ EXPERIMENTS = ("nav2d_skill_sets", "nav2d_alpha", "nav2d_pareto", "nav2d_budget"
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=EXPERIMENTS)
-    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "paper"))
-    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (paper)")
+    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"),
+                   help="smoke: CI-sized; quick: the CPU preset; fast / paper: those presets (a GPU)")
+    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")
     p.add_argument("--results", default=None, help="default: results/<name>/<scale>")
     p.add_argument("--runs", default="runs")
     a = p.parse_args(argv)
-    seeds = a.seeds or {"smoke": 1, "quick": 2, "paper": 5}[a.scale]
+    seeds = a.seeds or {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}[a.scale]
     results = a.results or os.path.join("results", a.name, a.scale)
     os.makedirs(results, exist_ok=True)
     with open(os.path.join(results, "command.txt"), "w") as f:
