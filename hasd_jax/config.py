@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-METHODS = ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl")
+METHODS = ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl", "cdp")
 SELECTIONS = ("uniform", "disagreement", "entropy")
 PRESETS = ("quick", "paper")
 AHASD_ALPHAS = (1.0, 0.5, 0.2, 0.1, 0.0)
@@ -77,6 +77,26 @@ class FeedbackConfig:
 
 
 @dataclass(frozen=True)
+class CDPConfig:
+    """CDP: exploration + preference until `switch`, then goal skills from a VQ-VAE (reference values
+    from HussonnoisMaxence/CDP's Nav2D config: 10 codes of dim 10, 2x32 nets, beta 0.7, 1000 steps)."""
+
+    switch: int = 150_000  # env step: fit the VQ-VAE on the preferred region, start goal skills
+    codes: int = 10  # K skills = codebook size
+    code_dim: int = 10
+    hidden: tuple[int, ...] = (32, 32)
+    beta: float = 0.7  # keep states whose min-max normalised r_psi exceeds beta
+    commitment: float = 0.3
+    lr: float = 1e-3
+    fit_steps: int = 1000
+    fit_batch: int = 256
+    fit_samples: int = 20_000  # buffer transitions scored by r_psi at the switch
+    knn: int = 5  # k of the k-NN state-entropy bonus (phase 1)
+    pref_weight: float = 1.0  # w of w * r_psi in phase 1 (the reference adds r_hat unscaled)
+    reset_sac: bool = True  # phase 2 starts a fresh SAC, as the reference trains a new agent
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     env: str = "nav2d"
     method: str = "hasd"
@@ -94,6 +114,7 @@ class TrainConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
+    cdp: CDPConfig = field(default_factory=CDPConfig)
     smerl_epsilon: float = 0.1  # SMERL: bonus on episodes with return >= R* - eps |R*|
     smerl_weight: float = 10.0  # SMERL's w
     smerl_bonus: str = "dsd"  # the diversity bonus: 'dsd' (over LSD, as the paper) or 'diayn' 
@@ -114,7 +135,7 @@ class TrainConfig:
 
     @property
     def uses_feedback(self) -> bool:
-        return self.method in ("hasd", "ahasd", "smerl_pbrl")
+        return self.method in ("hasd", "ahasd", "smerl_pbrl", "cdp")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -158,12 +179,31 @@ def quick_preset(env: str) -> dict[str, Any]:
     return base
 
 
+def cdp_preset(preset: str, values: dict[str, Any]) -> dict[str, Any]:
+    """CDP's schedule on top of a preset: every feedback session before the switch, since the region
+    is fit once there (the reference asks all its labels during exploration). Same budget as HaSD.
+
+    quick: switch at 40% of the run, sessions evenly from 10% until then; paper: switch after the
+    preset's last session.
+    """
+    f = values["feedback"]
+    if preset == "paper":
+        last = f.start + (f.sessions - 1) * f.frequency
+        return {"cdp": CDPConfig(switch=last + f.frequency)}
+    switch = int(0.4 * values["steps"])
+    start = int(0.1 * values["steps"])
+    return {"cdp": CDPConfig(switch=switch),
+            "feedback": replace(f, start=start, frequency=max(1, (switch - start) // f.sessions))}
+
+
 def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick", **overrides: Any) -> TrainConfig:
     """Resolve a preset for `env`, apply overrides (nested ones as 'sac.utd' style keys), validate."""
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     values = (paper_preset if preset == "paper" else quick_preset)(env)
     values.update(env=env, method=method, preset=preset)
+    if method == "cdp":
+        values.update(cdp_preset(preset, {**values, **{k: v for k, v in overrides.items() if k == "steps" and v}}))
     nested: dict[str, dict[str, Any]] = {}
     for k, v in overrides.items():
         if v is None:
@@ -175,7 +215,7 @@ def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick",
             values[k] = v
     cfg = TrainConfig(**values)
     for group, kv in nested.items():
-        if group not in ("sac", "skill", "feedback"):
+        if group not in ("sac", "skill", "feedback", "cdp"):
             raise ConfigError(f"unknown option group {group!r}")
         sub = getattr(cfg, group)
         bad = [n for n in kv if n not in {f.name for f in dataclasses.fields(sub)}]
@@ -236,3 +276,18 @@ def validate(cfg: TrainConfig) -> None:
     _check(cfg.buffer_size >= 2 * cfg.num_envs, "buffer_size too small")
     _check(cfg.smerl_bonus in ("dsd", "diayn"), f"smerl_bonus must be 'dsd' or 'diayn', got {cfg.smerl_bonus!r}")
     _check(cfg.smerl_epsilon >= 0 and cfg.smerl_weight >= 0, "smerl_epsilon and smerl_weight must be >= 0")
+    c = cfg.cdp
+    for name in ("codes", "code_dim", "fit_steps", "fit_batch", "fit_samples", "knn"):
+        v = getattr(c, name)
+        _check(isinstance(v, int) and not isinstance(v, bool) and v > 0, f"cdp.{name} must be a positive integer, got {v!r}")
+    _check(c.codes >= 2, "cdp.codes must be at least 2")
+    _check(0.0 <= c.beta < 1.0, f"cdp.beta must be in [0, 1), got {c.beta}")
+    _check(c.lr > 0 and c.commitment >= 0 and c.pref_weight >= 0, "cdp.lr must be > 0, cdp.commitment and cdp.pref_weight >= 0")
+    _check(c.fit_samples >= c.codes, "cdp.fit_samples must be at least cdp.codes")
+    _check(c.knn < c.fit_batch and c.knn < cfg.sac.batch_size, "cdp.knn must be below sac.batch_size and cdp.fit_batch")
+    if cfg.method == "cdp":
+        _check(cfg.skill.z_dim >= 2, "cdp maps z to a code by the angle of its first two dims: skill.z_dim must be >= 2")
+        _check(0 < c.switch < cfg.steps, f"cdp.switch must be in (0, steps), got {c.switch}")
+        last = f.start + (f.sessions - 1) * f.frequency
+        _check(last < c.switch, f"cdp: the last feedback session (step {last}) must come before cdp.switch "
+                                f"({c.switch}): the preferred region is fit once, at the switch")

@@ -26,6 +26,7 @@ class Method:
     discriminator: bool = False  # DIAYN's q(z | s') is trained
     needs_gt: bool = False  # uses the env's ground-truth reward (complete information)
     pred_returns: bool = False  # keeps each episode's predicted return under r_psi
+    goals: bool = False  # CDP: exploration phase, then VQ-VAE goal skills; the policy sees one-hot(code)
 
 
 def _lsd(parts: Parts, alpha: jax.Array) -> jax.Array:
@@ -53,6 +54,12 @@ def _smerl_pbrl(parts: Parts, alpha: jax.Array) -> jax.Array:
     return parts["pref"] + parts["weight"] * near_optimal * parts["bonus"]
 
 
+def _cdp(parts: Parts, alpha: jax.Array) -> jax.Array:
+    """CDP: explore + w * r_psi before the switch (w = 0 before the first session), then the goal
+    reward -||s' - decoder(e_code)||^2."""
+    return jnp.where(parts["goal_phase"], parts["goal"], parts["explore"] + parts["pref_weight"] * parts["pref"])
+
+
 METHODS: Dict[str, Method] = {
     "lsd": Method("lsd", phi=True, reward_model=False, alpha_input=False, alpha_sampled=False, compose=_lsd,
                   description="LSD/DSD skills, no human information"),
@@ -67,6 +74,9 @@ METHODS: Dict[str, Method] = {
     "smerl_pbrl": Method("smerl_pbrl", phi=True, reward_model=True, alpha_input=False, alpha_sampled=False,
                          compose=_smerl_pbrl, pred_returns=True,
                          description="SMERL with r_psi learned from preferences in place of the true reward"),
+    "cdp": Method("cdp", phi=False, reward_model=True, alpha_input=False, alpha_sampled=False, compose=_cdp,
+                  goals=True, description="CDP: k-NN exploration + r_psi, then goal skills at VQ-VAE codes of "
+                                          "the preferred region"),
 }
 
 

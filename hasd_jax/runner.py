@@ -153,6 +153,8 @@ def _finite_report(states, log: dict) -> str | None:
         modules.append(("reward model", None, states.reward.params))
     if states.disc is not None:
         modules.append(("discriminator", "disc_loss", states.disc.params))
+    if getattr(states, "cdp", None) is not None:
+        modules.append(("VQ-VAE", "vq_loss", states.cdp.params))
     for name, loss_key, params in modules:
         if loss_key is not None and np.any(np.isinf(np.asarray(log.get(loss_key, []), np.float64))):
             return f"{name} loss is not finite"

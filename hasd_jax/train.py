@@ -22,7 +22,7 @@ from envs_mjx import teachers
 from hasd_jax import preference, replay, tqc
 from hasd_jax.config import TrainConfig
 from hasd_jax.methods import Method, get_method
-from hasd_jax.skills import diayn, lsd
+from hasd_jax.skills import cdp, diayn, lsd
 
 
 @struct.dataclass
@@ -39,6 +39,7 @@ class RunState:
     reward: Any  # preference.RewardState or None
     disc: Any  # diayn.DiscState or None
     run_alpha: jax.Array  # HaSD's fixed alpha for this run
+    cdp: Any = None  # cdp.VQState (CDP's goals) or None
 
 
 def resolve_teacher(name: str, env) -> Any:
@@ -75,17 +76,20 @@ class Trainer:
     uses_phi: bool  # LSD's phi is trained
     uses_disc: bool  # DIAYN's discriminator is trained
     gt_teacher: Any  # the env's ground-truth reward (SMERL's complete information)
+    vq_m: Any = None  # CDP's VQ-VAE modules
+    switch_step: int = -1  # CDP: scan step at which the goals are fit
 
     # -------------------------------------------------------------------------------------
     def policy_obs(self, obs: jax.Array, z: jax.Array, alpha: jax.Array) -> jax.Array:
-        parts = [obs, z]
+        parts = [obs, cdp.skill_input(z, self.cfg.cdp.codes) if self.method.goals else z]
         if self.method.alpha_input:
             parts.append(alpha[..., None])
         return jnp.concatenate(parts, -1)
 
     @property
     def policy_obs_dim(self) -> int:
-        return self.obs_dim + self.cfg.skill.z_dim + int(self.method.alpha_input)
+        skill = self.cfg.cdp.codes if self.method.goals else self.cfg.skill.z_dim
+        return self.obs_dim + skill + int(self.method.alpha_input)
 
     def _draw_episode(self, key: jax.Array, run_alpha: jax.Array):
         E = self.cfg.num_envs
@@ -112,9 +116,11 @@ class Trainer:
         reward = (preference.init_reward(self.rew_m, k_rew, self.obs_dim + self.act_dim)
                   if self.method.reward_model else None)
         disc = diayn.init_disc(self.phi_m, jax.random.fold_in(k_phi, 1)) if self.uses_disc else None
+        vq = cdp.init_vq(self.vq_m, jax.random.fold_in(k_phi, 2)) if self.method.goals else None
         zeros = jnp.zeros((cfg.num_envs,))
         return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
-                        sac=sac, phi=phi, reward=reward, disc=disc, run_alpha=jnp.asarray(run_alpha, jnp.float32))
+                        sac=sac, phi=phi, reward=reward, disc=disc, run_alpha=jnp.asarray(run_alpha, jnp.float32),
+                        cdp=vq)
 
     def episode_pred_returns(self, reward_params, buf: replay.Replay, slots: jax.Array) -> jax.Array:
         """Sum of r_psi over whole stored episodes (SMERL+PbRL's R_hat(tau))."""
@@ -156,7 +162,26 @@ class Trainer:
                 best = jnp.max(pr)  # R_hat*: the best predicted episode return in the buffer
                 parts["pred_return"] = batch["pred_return"]
             parts["threshold"] = best - cfg.smerl_epsilon * jnp.abs(best)
+        if self.method.goals:
+            c = self.cfg.cdp
+            x_next = lsd.phi_input(self.phi_m, batch["next_obs"])  # the dims phi would see (Nav2D: x, y)
+            parts["explore"] = cdp.knn_bonus(x_next, c.knn)  # k-NN over each batch of the sample
+            parts["goal"] = cdp.goal_reward(rs.cdp.goals, x_next, cdp.code_index(batch["z"], c.codes))
+            parts["goal_phase"] = rs.cdp.fitted
+            parts["pref_weight"] = jnp.where(rs.reward.sessions > 0, c.pref_weight, 0.0)
         return parts
+
+    def fit_goals(self, rs: RunState, key: jax.Array):
+        """CDP's switch: score sampled buffer transitions with r_psi, fit the VQ-VAE on the next states
+        above beta, decode the goals, and (by default) start a fresh SAC for the goal skills."""
+        c = self.cfg.cdp
+        k_data, k_fit, k_sac = jax.random.split(key, 3)
+        b = replay.sample_transitions(rs.buf, k_data, (c.fit_samples,))
+        score = preference.predict(self.rew_m, rs.reward.params, jnp.concatenate([b["obs"], b["action"]], -1))
+        vq = cdp.fit(self.vq_m, rs.cdp, lsd.phi_input(self.phi_m, b["next_obs"]), score, k_fit)
+        sac = (tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, self.cfg.sac.init_log_alpha)
+               if c.reset_sac else rs.sac)
+        return sac, vq
 
     def _update(self, rs: RunState, key: jax.Array):
         cfg = self.cfg
@@ -188,6 +213,9 @@ class Trainer:
         sac, sm = tqc.update_block(self.sac_m, rs.sac, sac_batch, r, k_sac, cfg.sac.policy_delay)
         metrics.update(sm)
         metrics["policy_reward"] = jnp.mean(r)
+        if self.method.goals:
+            metrics.update(explore_reward=jnp.mean(parts["explore"]), goal_reward=jnp.mean(parts["goal"]),
+                           cdp_kept=rs.cdp.kept, vq_loss=rs.cdp.loss)
         return (sac, phi, disc), metrics
 
     def _no_update(self, rs: RunState, key: jax.Array):
@@ -240,6 +268,10 @@ class Trainer:
                 reward = jax.lax.cond(is_fb, lambda r: preference.feedback_session(self.rew_m, r, rs.buf, k_fb),
                                       lambda r: r, rs.reward)
                 rs = rs.replace(reward=reward)
+        if self.method.goals:  # the switch predicate is the unbatched step: a real cond under vmap
+            sac, vq = jax.lax.cond(step == self.switch_step, lambda: self.fit_goals(rs, jax.random.fold_in(k_fb, 1)),
+                                   lambda: (rs.sac, rs.cdp))
+            rs = rs.replace(sac=sac, cdp=vq)
         (sac, phi, disc), upd_metrics = jax.lax.cond(step >= self.update_start, self._update, self._no_update, rs,
                                                      k_upd)
         rs = rs.replace(sac=sac, phi=phi, disc=disc)
@@ -301,10 +333,12 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
     smerl = method.name.startswith("smerl")
     uses_disc = method.discriminator or (smerl and cfg.smerl_bonus == "diayn")
     uses_phi = method.phi and not (smerl and cfg.smerl_bonus == "diayn")
+    vq_m = cdp.make_vq(cfg.cdp, len(phi_m.index)) if method.goals else None
+    switch_step = int(math.ceil(cfg.cdp.switch / E)) if method.goals else -1
     return Trainer(cfg=cfg, env=env, method=method, sac_m=sac_m, phi_m=phi_m, rew_m=rew_m, obs_dim=obs_dim,
                    act_dim=act_dim, horizon=horizon, feedback_steps=fb, update_start=update_start,
                    random_until=random_until, uses_phi=uses_phi, uses_disc=uses_disc,
-                   gt_teacher=teachers.get_teacher(env.room.teacher))
+                   gt_teacher=teachers.get_teacher(env.room.teacher), vq_m=vq_m, switch_step=switch_step)
 
 
 def run_table(cfg: TrainConfig) -> list[dict]:
