@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import evaluate, train
+from hasd_jax import tqc, train
 from hasd_jax.config import CDPConfig, ConfigError, make_config
 from hasd_jax.methods import get_method
 from hasd_jax.skills import cdp
@@ -89,33 +89,44 @@ def test_cdp_config_checks():
         make_config("nav2d", "cdp", "quick", **{"cdp.nope": 1})
 
 
-def _random_final_xy(trainer, key, n):
+def _rollout_xy(trainer, actor, z, key, random: bool) -> np.ndarray:
+    """Positions (n, T) of one episode per skill with sampled policy actions, or uniform random ones.
+
+    Sampled rather than mean actions: Nav2D's heading theta = pi (a0 + 1) wraps at a0 = +-1 (east), and a
+    policy may hold east with a wide Gaussian whose saturated samples all point east while its mean
+    points west; mean-action rollouts would misreport such a skill.
+    """
     env = trainer.env
 
-    def one(k):
-        s = env.reset(k)
-        acts = jax.random.uniform(jax.random.fold_in(k, 1), (trainer.horizon, env.action_size), minval=-1, maxval=1)
-        s, _ = jax.lax.scan(lambda s, a: (env.step(s, a), None), s, acts)
-        return s.info["pos"]
+    def one(k, zi):
+        def body(s, kk):
+            a = (jax.random.uniform(kk, (env.action_size,), minval=-1, maxval=1) if random else
+                 tqc.act(trainer.sac_m, actor, trainer.policy_obs(s.obs, zi, jnp.zeros(())), kk))
+            s = env.step(s, a)
+            return s, s.info["pos"]
 
-    return np.asarray(jax.vmap(one)(jax.random.split(key, n)))
+        return jax.lax.scan(body, env.reset(k), jax.random.split(jax.random.fold_in(k, 1), trainer.horizon))[1]
+
+    return np.asarray(jax.vmap(one)(jax.random.split(key, z.shape[0]), z))
 
 
 def test_cdp_trains_through_the_switch_and_reaches_its_goals():
-    cfg = make_config("nav2d", "cdp", "quick", steps=8000, num_envs=8, chunk=8000, buffer_size=20_000,
+    cfg = make_config("nav2d", "cdp", "quick", steps=6000, num_envs=8, chunk=2000, buffer_size=20_000,
                       **{"sac.hidden": (32, 32), "feedback.hidden": (32, 32), "sac.batch_size": 64,
-                         "sac.learning_starts": 800, "feedback.start": 600, "feedback.frequency": 300,
+                         "sac.learning_starts": 800, "feedback.start": 400, "feedback.frequency": 300,
                          "feedback.sessions": 4, "feedback.queries": 16, "feedback.max_epochs": 10,
-                         "feedback.segment": 10, "cdp.switch": 2400, "cdp.codes": 4, "cdp.fit_steps": 200,
+                         "feedback.segment": 10, "cdp.switch": 2000, "cdp.codes": 4, "cdp.fit_steps": 200,
                          "cdp.fit_samples": 4000})
     trainer, states, logs = train.train(cfg)
     for k in ("critic_loss", "policy_reward", "goal_reward", "vq_loss"):
         assert np.isfinite(logs[-1][k][0]), k
     assert bool(states.cdp.fitted[0]) and np.all(np.isfinite(np.asarray(states.cdp.goals)))
     assert int(states.reward.sessions[0]) == 4
+    np.testing.assert_allclose(logs[-1]["policy_reward"][0], logs[-1]["goal_reward"][0], rtol=1e-5)  # last chunk: phase 2
     actor = jax.tree.map(lambda x: x[0], states.sac.actor)
-    r = evaluate.rollout_skills(trainer, actor, jax.random.PRNGKey(5), 64)
-    goals = np.asarray(states.cdp.goals[0])[np.asarray(cdp.code_index(jnp.asarray(r["z"]), 4))]
-    d_policy = np.linalg.norm(r["agent_xy"][:, -1] - goals, axis=-1).mean()
-    d_random = np.linalg.norm(_random_final_xy(trainer, jax.random.PRNGKey(6), 64) - goals, axis=-1).mean()
-    assert d_policy < 0.6 * d_random, (d_policy, d_random)
+    z = jax.random.normal(jax.random.PRNGKey(5), (64, 2))
+    goals = np.asarray(states.cdp.goals[0])[np.asarray(cdp.code_index(z, 4))][:, None]
+    tail = slice(-25, None)  # the last third of the episode
+    d_policy = np.linalg.norm(_rollout_xy(trainer, actor, z, jax.random.PRNGKey(6), False)[:, tail] - goals, axis=-1)
+    d_random = np.linalg.norm(_rollout_xy(trainer, actor, z, jax.random.PRNGKey(6), True)[:, tail] - goals, axis=-1)
+    assert d_policy.mean() < 0.6 * d_random.mean(), (d_policy.mean(), d_random.mean())
