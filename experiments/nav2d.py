@@ -5,7 +5,7 @@ command.txt (the exact command). Runs go through the public runner API (one vmap
 method/setting), so every run directory is a normal one under --runs.
 
 Scales: `smoke` (seconds-to-minutes, for the tests), `quick` (the CPU preset), `paper` (the appendix
-preset; a GPU). CDP is not implemented yet, so it is absent from the method lists.
+preset; a GPU).
 """
 from __future__ import annotations
 
@@ -24,13 +24,16 @@ SMOKE = {"sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden"
          "sac.learning_starts": 1000, "feedback.start": 2000, "feedback.frequency": 1000, "feedback.sessions": 4,
          "feedback.queries": 16, "feedback.max_epochs": 10, "chunk": 6000, "buffer_size": 100_000,
          "eval_skills": 100}
-ALL_METHODS = ("diayn", "lsd", "smerl", "smerl_pbrl", "hasd")
+# CDP asks all its labels before its switch (smoke: 600..1800, switch at 2400 of 6000 steps).
+CDP_SMOKE = {"feedback.start": 600, "feedback.frequency": 400, "cdp.switch": 2400, "cdp.fit_samples": 4000}
+ALL_METHODS = ("diayn", "lsd", "cdp", "smerl", "smerl_pbrl", "hasd")
 BUDGETS = (40, 80, 160, 320, 640, 1280)
 
 
 def _cfg(scale: str, env: str, method: str, seeds: int, **overrides: Any):
     if scale == "smoke":
-        return make_config(env, method, "quick", steps=6000, num_envs=8, seeds=seeds, **{**SMOKE, **overrides})
+        smoke = {**SMOKE, **CDP_SMOKE} if method == "cdp" else SMOKE
+        return make_config(env, method, "quick", steps=6000, num_envs=8, seeds=seeds, **{**smoke, **overrides})
     return make_config(env, method, "paper" if scale == "paper" else "quick", seeds=seeds, **overrides)
 
 

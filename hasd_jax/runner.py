@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hasd_jax import evaluate, plots
-from hasd_jax.config import ConfigError, FeedbackConfig, SACConfig, SkillConfig, TrainConfig, validate
+from hasd_jax.config import CDPConfig, ConfigError, FeedbackConfig, SACConfig, SkillConfig, TrainConfig, validate
 from hasd_jax.train import Trainer, make_trainer, run_keys_and_alphas, run_table, summarise
 
 
@@ -34,7 +34,7 @@ class RunFailed(RuntimeError):
 def config_from_dict(d: dict) -> TrainConfig:
     """Inverse of TrainConfig.to_dict (tuples restored), validated."""
     d = dict(d)
-    for key, cls in (("sac", SACConfig), ("skill", SkillConfig), ("feedback", FeedbackConfig)):
+    for key, cls in (("sac", SACConfig), ("skill", SkillConfig), ("feedback", FeedbackConfig), ("cdp", CDPConfig)):
         sub = {k: tuple(v) if isinstance(v, list) else v for k, v in d.get(key, {}).items()}
         d[key] = cls(**sub)
     d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}

@@ -38,16 +38,19 @@ def test_diayn_reward_is_log_ratio():
     assert losses[-1] < 0.1 * losses[0]
 
 
-@pytest.mark.parametrize("method", ["diayn", "smerl", "smerl_pbrl"])
+@pytest.mark.parametrize("method", ["diayn", "smerl", "smerl_pbrl", "cdp"])
 def test_baselines_train_in_the_same_loop(method):
     cfg = make_config("nav2d", method, "quick", steps=1600, num_envs=4, chunk=1600, buffer_size=20_000,
                       **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16),
                          "sac.batch_size": 32, "sac.learning_starts": 600, "feedback.start": 800,
                          "feedback.frequency": 400, "feedback.sessions": 2, "feedback.queries": 8,
-                         "feedback.max_epochs": 3, "feedback.segment": 10})
+                         "feedback.max_epochs": 3, "feedback.segment": 10,
+                         **({"feedback.start": 200, "cdp.switch": 1200, "cdp.fit_samples": 500,
+                             "cdp.fit_steps": 20} if method == "cdp" else {})})
     trainer, states, logs = train.train(cfg)
     assert np.isfinite(logs[-1]["critic_loss"][0]) and np.isfinite(logs[-1]["policy_reward"][0])
     assert (states.disc is not None) == (method == "diayn")
+    assert (states.cdp is not None) == (method == "cdp")
     if method == "smerl_pbrl":
         done = np.asarray(states.buf.episodes[0]) - 4
         pred = np.asarray(states.buf.pred_return[0, :done])
