@@ -203,7 +203,7 @@ def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick",
     values = (paper_preset if preset == "paper" else quick_preset)(env)
     values.update(env=env, method=method, preset=preset)
     if method == "cdp":
-        values.update(cdp_preset(preset, {**values, **{k: v for k, v in overrides.items() if k == "steps" and v}}))
+        values.update(cdp_preset(preset, {**values, "steps": overrides.get("steps") or values["steps"]}))
     nested: dict[str, dict[str, Any]] = {}
     for k, v in overrides.items():
         if v is None:
@@ -279,14 +279,17 @@ def validate(cfg: TrainConfig) -> None:
     c = cfg.cdp
     for name in ("codes", "code_dim", "fit_steps", "fit_batch", "fit_samples", "knn"):
         v = getattr(c, name)
-        _check(isinstance(v, int) and not isinstance(v, bool) and v > 0, f"cdp.{name} must be a positive integer, got {v!r}")
+        _check(isinstance(v, int) and not isinstance(v, bool) and v > 0,
+               f"cdp.{name} must be a positive integer, got {v!r}")
     _check(c.codes >= 2, "cdp.codes must be at least 2")
     _check(0.0 <= c.beta < 1.0, f"cdp.beta must be in [0, 1), got {c.beta}")
-    _check(c.lr > 0 and c.commitment >= 0 and c.pref_weight >= 0, "cdp.lr must be > 0, cdp.commitment and cdp.pref_weight >= 0")
+    _check(c.lr > 0 and c.commitment >= 0 and c.pref_weight >= 0,
+           "cdp.lr must be > 0, cdp.commitment and cdp.pref_weight >= 0")
     _check(c.fit_samples >= c.codes, "cdp.fit_samples must be at least cdp.codes")
     _check(c.knn < c.fit_batch and c.knn < cfg.sac.batch_size, "cdp.knn must be below sac.batch_size and cdp.fit_batch")
     if cfg.method == "cdp":
-        _check(cfg.skill.z_dim >= 2, "cdp maps z to a code by the angle of its first two dims: skill.z_dim must be >= 2")
+        _check(cfg.skill.z_dim >= 2, "cdp maps z to a code by the angle of its first two dims: "
+                                     "skill.z_dim must be >= 2")
         _check(0 < c.switch < cfg.steps, f"cdp.switch must be in (0, steps), got {c.switch}")
         last = f.start + (f.sessions - 1) * f.frequency
         _check(last < c.switch, f"cdp: the last feedback session (step {last}) must come before cdp.switch "

@@ -122,7 +122,8 @@ def test_cdp_trains_through_the_switch_and_reaches_its_goals():
         assert np.isfinite(logs[-1][k][0]), k
     assert bool(states.cdp.fitted[0]) and np.all(np.isfinite(np.asarray(states.cdp.goals)))
     assert int(states.reward.sessions[0]) == 4
-    np.testing.assert_allclose(logs[-1]["policy_reward"][0], logs[-1]["goal_reward"][0], rtol=1e-5)  # last chunk: phase 2
+    # the last chunk is all phase 2: the policy reward is the goal reward
+    np.testing.assert_allclose(logs[-1]["policy_reward"][0], logs[-1]["goal_reward"][0], rtol=1e-5)
     actor = jax.tree.map(lambda x: x[0], states.sac.actor)
     z = jax.random.normal(jax.random.PRNGKey(5), (64, 2))
     goals = np.asarray(states.cdp.goals[0])[np.asarray(cdp.code_index(z, 4))][:, None]
