@@ -27,7 +27,9 @@ SMOKE = {"sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden"
          "feedback.queries": 16, "feedback.max_epochs": 10, "chunk": 6000, "buffer_size": 100_000,
          "eval_skills": 100}
 SMOKE_STEPS = 4800
-ALL_METHODS = ("diayn", "lsd", "smerl", "smerl_pbrl", "hasd")
+# CDP asks all its labels before its switch (smoke: 600..1800, switch at 2400 of 4800 steps).
+CDP_SMOKE = {"feedback.start": 600, "feedback.frequency": 400, "cdp.switch": 2400, "cdp.fit_samples": 4000}
+ALL_METHODS = ("diayn", "lsd", "cdp", "smerl", "smerl_pbrl", "hasd")
 BUDGETS = (40, 80, 160, 320, 640, 1280)
 SELECTION_BUDGETS = (40, 160, 640)
 SMOKE_BUDGETS = (40, 160)  # the smoke scale (CI) runs two budgets of each grid
@@ -35,7 +37,8 @@ SMOKE_BUDGETS = (40, 160)  # the smoke scale (CI) runs two budgets of each grid
 
 def _cfg(scale: str, env: str, method: str, seeds: int, **overrides: Any):
     if scale == "smoke":
-        return make_config(env, method, "quick", steps=SMOKE_STEPS, num_envs=8, seeds=seeds, **{**SMOKE, **overrides})
+        smoke = {**SMOKE, **CDP_SMOKE} if method == "cdp" else SMOKE
+        return make_config(env, method, "quick", steps=SMOKE_STEPS, num_envs=8, seeds=seeds, **{**smoke, **overrides})
     return make_config(env, method, scale, seeds=seeds, **overrides)
 
 
