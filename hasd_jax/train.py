@@ -435,7 +435,12 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
         f = cfg.feedback
         # A session runs at the end of the episode in which the env steps reach start + k * frequency
         # (at most one episode late), so it never needs a per-step check.
-        fb = tuple(_episode_end(int(math.ceil((f.start + k * f.frequency) / E)), horizon) for k in range(f.sessions))
+        # Sessions closer than an episode go to consecutive episode ends.
+        fb = []
+        for k in range(f.sessions):
+            s = _episode_end(int(math.ceil((f.start + k * f.frequency) / E)), horizon)
+            fb.append(max(s, fb[-1] + horizon) if fb else s)
+        fb = tuple(fb)
     random_until = int(math.ceil(cfg.sac.learning_starts / E))
     # At least one complete episode in the buffer; rounded up to an episode boundary so whole
     # episodes either update at every step or at none.
