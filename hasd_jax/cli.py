@@ -37,6 +37,10 @@ class Train:
     no_eval: bool = False
     no_progress: bool = False
     set: tuple[str, ...] = ()  # extra overrides: sac.utd=4 feedback.queries=64 ...
+    devices: Optional[int] = None  # shard the runs over devices: -1 = all (every host), n = first n; unset = one
+    coordinator: Optional[str] = None  # multi-host: host:port of process 0 (or JAX_COORDINATOR_ADDRESS)
+    num_processes: Optional[int] = None  # multi-host: processes in all (or JAX_NUM_PROCESSES)
+    process_id: Optional[int] = None  # multi-host: this process, 0..num_processes-1 (or JAX_PROCESS_ID)
 
 
 @dataclasses.dataclass
@@ -45,6 +49,7 @@ class Eval:
 
     run: str
     alphas: Optional[str] = None  # alpha-HaSD: evaluate at these alphas instead of the training set
+    devices: Optional[int] = None  # restore a sharded checkpoint onto these devices (default: as trained)
 
 
 @dataclasses.dataclass
@@ -80,11 +85,12 @@ def parse_overrides(items: tuple[str, ...]) -> dict:
 
 
 def cmd_train(a: Train) -> int:
-    from hasd_jax import runner
+    from hasd_jax import runner, sharding
 
+    sharding.maybe_initialize_distributed(a.coordinator, a.num_processes, a.process_id)
     if a.resume:
         cfg, _ = runner.load_group(a.resume)
-        trainer, states = runner.train_group(a.resume, resume=True, progress=not a.no_progress)
+        trainer, states = runner.train_group(a.resume, resume=True, progress=not a.no_progress, devices=a.devices)
         group = a.resume
     else:
         overrides = parse_overrides(a.set)
@@ -97,7 +103,7 @@ def cmd_train(a: Train) -> int:
                           num_envs=a.num_envs, **overrides)
         group = runner.create_group(cfg, a.out, a.name, overwrite=a.overwrite)
         print(f"run directory: {group}", flush=True)
-        trainer, states = runner.train_group(group, progress=not a.no_progress)
+        trainer, states = runner.train_group(group, progress=not a.no_progress, devices=a.devices)
     if not a.no_eval:
         results = runner.evaluate_group(group, trainer, states)
         for name, m in results.items():
@@ -110,7 +116,7 @@ def cmd_train(a: Train) -> int:
 def cmd_eval(a: Eval) -> int:
     from hasd_jax import runner
 
-    results = runner.evaluate_group(a.run, alphas=parse_floats(a.alphas, "alphas"))
+    results = runner.evaluate_group(a.run, alphas=parse_floats(a.alphas, "alphas"), devices=a.devices)
     for name, m in results.items():
         print(json.dumps({"run": name, **{k: m[k] for k in ("coverage", "coverage_norm", "alignment",
                                                             "alignment_norm", "hazard_rate")}}))

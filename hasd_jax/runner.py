@@ -7,6 +7,7 @@
       <run>/metrics.jsonl                  one line per chunk
       <run>/eval/rollouts.npz, metrics.json
       <run>/plots/skills.png, curves.png
+      sharding.json                        only for runs sharded over devices (hasd_jax/sharding.py)
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hasd_jax import evaluate, plots
+from hasd_jax import evaluate, plots, sharding
 from hasd_jax.config import ConfigError, FeedbackConfig, SACConfig, SkillConfig, TrainConfig, validate
 from hasd_jax.train import Trainer, make_trainer, run_keys_and_alphas, run_table, summarise
 
@@ -57,22 +58,30 @@ def _versions() -> dict:
 
 
 def create_group(cfg: TrainConfig, out: str, name: str | None, overwrite: bool = False) -> str:
-    """Make the run directory (refusing to overwrite unless told) and write the configs."""
+    """Make the run directory (refusing to overwrite unless told) and write the configs.
+
+    Several processes (multi-host): every one checks, process 0 writes, all meet before returning.
+    """
+    if jax.process_count() > 1 and not name:
+        raise ConfigError("a multi-host run needs --name: every host must agree on the run directory")
     name = name or dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     group = os.path.join(out, cfg.env, cfg.method, name)
-    if os.path.exists(group):
-        if not overwrite:
-            raise ConfigError(f"run directory {group} exists; pass --resume to continue it or --overwrite to replace it")
-        shutil.rmtree(group)
-    os.makedirs(group)
-    table = run_table(cfg)
-    evaluate.write_json(os.path.join(group, "config.json"),
-                        {"config": cfg.to_dict(), "runs": [dict(r, name=run_name(cfg, r)) for r in table],
-                         "versions": _versions()})
-    for r in table:
-        d = os.path.join(group, run_name(cfg, r))
-        os.makedirs(d)
-        evaluate.write_json(os.path.join(d, "config.json"), {"config": cfg.to_dict(), **r})
+    if os.path.exists(group) and not overwrite:
+        raise ConfigError(f"run directory {group} exists; pass --resume to continue it or --overwrite to replace it")
+    sharding.barrier("create_group:checked")
+    if sharding.is_writer():
+        if os.path.exists(group):
+            shutil.rmtree(group)
+        os.makedirs(group)
+        table = run_table(cfg)
+        evaluate.write_json(os.path.join(group, "config.json"),
+                            {"config": cfg.to_dict(), "runs": [dict(r, name=run_name(cfg, r)) for r in table],
+                             "versions": _versions()})
+        for r in table:
+            d = os.path.join(group, run_name(cfg, r))
+            os.makedirs(d)
+            evaluate.write_json(os.path.join(d, "config.json"), {"config": cfg.to_dict(), **r})
+    sharding.barrier("create_group:written")
     return group
 
 
@@ -208,32 +217,66 @@ def human_session(trainer: Trainer, states: Any, step: int, live: Any, timeout: 
                                   jax.random.fold_in(key, 1))
 
 
+def _setup_states(group: str, cfg: TrainConfig, trainer: Trainer, runs: list[dict], devices: int | None,
+                  resume: bool) -> tuple[Any, Any, Any, Any, Any]:
+    """(init, chunk, keys, alphas, run sharding or None): one device as ever, or the run axis
+    sharded over `devices` (hasd_jax/sharding.py; keys and alphas padded to the mesh)."""
+    keys, alphas = run_keys_and_alphas(cfg)
+    if resume:
+        devices = sharding.devices_for_group(group, devices)
+    rs = sharding.make_run_sharding(devices, len(runs))
+    if resume:
+        sharding.check_resumable(group, rs, len(runs))
+    if rs is None:
+        return (*trainer.jitted(), keys, alphas, None)
+    return (*rs.jitted(trainer), *rs.pad(keys, alphas), rs)
+
+
+def _restore_target(group: str, init: Any, keys: jax.Array, alphas: jax.Array, rs: Any) -> Any:
+    """Shapes (and shardings) to restore a checkpoint into. A checkpoint written sharded carries
+    its layout; restored onto one device it must name that device, or orbax would bring back the
+    old layout."""
+    if rs is not None:
+        return rs.abstract(init, keys, alphas)
+    abstract = jax.eval_shape(init, keys, alphas)
+    if sharding.read_record(group) is not None:
+        abstract = sharding.on_one_device(abstract)
+    return abstract
+
+
 def train_group(group: str, resume: bool = False, progress: bool = True, stop_after_chunks: int | None = None,
-                live: Any = None) -> Any:
+                live: Any = None, devices: int | None = None) -> Any:
     """Train (or continue) every run of a group directory, chunk by chunk.
 
     With TEACHER=human, chunks also end at every feedback step and `live` (a labeling LiveSession,
     made here if not given) serves that session's queries to a person.
+
+    `devices` (None/0: one device; -1: all; n: the first n) shards the run axis over a device mesh;
+    a resumed group defaults to the device count it was trained with (hasd_jax/sharding.py).
     """
     cfg, runs = load_group(group)
     trainer = make_trainer(cfg)
-    init, chunk = trainer.jitted()
-    keys, alphas = run_keys_and_alphas(cfg)
+    init, chunk, keys, alphas, rs = _setup_states(group, cfg, trainer, runs, devices, resume)
+    if rs is not None and trainer.human and (rs.padded != rs.runs or jax.process_count() > 1):
+        raise ConfigError("TEACHER=human with --devices needs one process and a run count divisible by the devices")
+    writer = sharding.is_writer()
     step = 0
     states = None
     if resume:
-        abstract = jax.eval_shape(init, keys, alphas)
-        restored = restore_checkpoint(group, abstract)
+        restored = restore_checkpoint(group, _restore_target(group, init, keys, alphas, rs))
         if restored is not None:
             step, states = restored
             step //= cfg.num_envs
-            for r in runs:
+            if rs is not None:
+                states = rs.place(states)
+            for r in runs if writer else ():
                 _truncate_jsonl(os.path.join(group, r["name"], "metrics.jsonl"), step * cfg.num_envs)
+    sharding.write_record(group, rs)
     if states is None:
         states = init(keys, alphas)
     total, size = cfg.scan_steps, max(1, cfg.chunk // cfg.num_envs)
     bar = None
-    if progress:
+    if progress and writer:
         from tqdm import tqdm
 
         bar = tqdm(total=total * cfg.num_envs, initial=step * cfg.num_envs, unit="step", dynamic_ncols=True,
@@ -258,13 +301,15 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
         log = summarise(m, step * cfg.num_envs)
         bad = _finite_report(states, log)
         if bad is not None:
-            for r in runs:
+            for r in runs if writer else ():
                 _append_jsonl(os.path.join(group, r["name"], "metrics.jsonl"),
                               {"step": step * cfg.num_envs, "status": "failed", "reason": bad})
             raise RunFailed(f"training stopped at step {step * cfg.num_envs}: {bad}; last good checkpoint kept in {group}/checkpoints")
         sps = n * cfg.num_envs / elapsed
         reward_state = states.reward
-        for i, r in enumerate(runs):
+        if rs is not None and reward_state is not None:
+            reward_state = _reward_view(reward_state)
+        for i, r in enumerate(runs if writer else ()):
             rec = {k: (v[i] if isinstance(v, list) else v) for k, v in log.items()}
             rec["sps"] = sps
             if reward_state is not None:
@@ -289,24 +334,43 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
     return trainer, states
 
 
+def _reward_view(reward: Any) -> Any:
+    """The reward-model numbers logged per run, as host arrays (a sharded state's shards may sit on
+    other hosts)."""
+    import types
+
+    v = sharding.to_host({"sessions": reward.sessions, "accuracy": reward.accuracy, "valid": reward.data.valid})
+    return types.SimpleNamespace(sessions=v["sessions"], accuracy=v["accuracy"],
+                                 data=types.SimpleNamespace(valid=v["valid"]))
+
+
 def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = None,
-                   alphas: tuple[float, ...] | None = None) -> dict[str, dict]:
-    """Roll out each run's skills, write eval/ and plots/; returns {run name: metrics}."""
+                   alphas: tuple[float, ...] | None = None, devices: int | None = None) -> dict[str, dict]:
+    """Roll out each run's skills, write eval/ and plots/; returns {run name: metrics}.
+
+    A sharded group (states given sharded, or a checkpoint restored onto `devices`, by default the
+    count it was trained with) is evaluated by process 0 alone from a host copy of the actors; the
+    other processes return {}.
+    """
     cfg, runs = load_group(group)
     if trainer is None:
         trainer = make_trainer(cfg)
     if states is None:
-        init, _ = trainer.jitted()
-        abstract = jax.eval_shape(init, *run_keys_and_alphas(cfg))
-        restored = restore_checkpoint(group, abstract)
+        init, _, keys, run_alphas, rs = _setup_states(group, cfg, trainer, runs, devices, resume=True)
+        restored = restore_checkpoint(group, _restore_target(group, init, keys, run_alphas, rs))
         if restored is None:
             raise ConfigError(f"no checkpoint in {group}/checkpoints to evaluate")
         states = restored[1]
+    actors = states.sac.actor
+    if sharding.is_sharded(actors):
+        actors = sharding.to_host(actors)
+        if not sharding.is_writer():
+            return {}
     eval_alphas = alphas if alphas is not None else (tuple(cfg.alpha_set) if trainer.method.alpha_input else None)
     results = {}
     rollout = evaluate.make_rollout(trainer)
     for i, r in enumerate(runs):
-        actor = jax.tree.map(lambda x: x[i], states.sac.actor)
+        actor = jax.tree.map(lambda x: x[i], actors)
         key = jax.random.PRNGKey(10_000 + r["seed"])
         run_dir = os.path.join(group, r["name"])
         os.makedirs(os.path.join(run_dir, "eval"), exist_ok=True)
