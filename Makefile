@@ -25,7 +25,7 @@ TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS)
 	$(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(STEPS),--steps $(STEPS)) $(if $(NAME),--name $(NAME)) \
 	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES))
 
-.PHONY: install install-test browser train eval test bench bench-rooms experiment label reward-model clean
+.PHONY: install install-test browser train eval test bench bench-sharding bench-rooms experiment label reward-model clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -52,6 +52,9 @@ test: install-test  ## CPU smoke and correctness tests
 
 bench: install  ## throughput of the full step vs a bare TQC loop (run it on a GPU)
 	$(BIN)/python -m experiments.bench --runs 1,5,25 --steps 2000 --out results/bench/nav2d_$(shell date +%Y%m%d).json
+
+bench-sharding: install  ## runs/s of the Nav2D alpha grid sharded over 1..all local GPUs (docs/multi_gpu.md)
+	$(BIN)/python -m experiments.bench_sharding --out results/bench/sharding_nav2d_$(shell date +%Y%m%d).json
 
 bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
 	$(BIN)/python -m experiments.bench_rooms --out results/bench/rooms_$(shell date +%Y%m%d).json

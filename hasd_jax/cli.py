@@ -88,6 +88,7 @@ def cmd_train(a: Train) -> int:
     from hasd_jax import runner, sharding
 
     sharding.maybe_initialize_distributed(a.coordinator, a.num_processes, a.process_id)
+    sharding.resolve_devices(a.devices)  # a bad count fails before anything is written
     if a.resume:
         cfg, _ = runner.load_group(a.resume)
         trainer, states = runner.train_group(a.resume, resume=True, progress=not a.no_progress, devices=a.devices)

@@ -95,6 +95,7 @@ def worker(tmp: str) -> dict:
     res["max_rel_diff"] = max(float(np.max(np.abs(x.astype(np.float64) - y) / (1.0 + np.abs(x))))
                               for x, y in zip(a1, a4) if x.size and x.dtype.kind == "f")
     runs = [r["name"] for r in runner.load_group(g1)[1]]
+    res["groups"] = {"one": g1, "four": g4}
     l1, l4 = {r: _lines(g1, r) for r in runs}, {r: _lines(g4, r) for r in runs}
     res["first_chunk_bit_equal"] = all(l1[r][0] == l4[r][0] for r in runs)
     res["second_chunk_close"] = all(_close(l1[r][1], l4[r][1], RTOL) for r in runs)
@@ -175,6 +176,30 @@ def test_padding_and_layout_mismatch(summary):
     assert summary["padded"] == 4 and summary["pad_copies_last_run"]
     # resuming the 4-device group on 3 devices would pad its 4 runs to 6: one clear line instead
     assert summary["mismatch_error"] and "--devices 4" in summary["mismatch_error"]
+
+
+@pytest.mark.skipif(os.environ.get("HASD_MULTIHOST_TEST") != "1", reason="opt-in (HASD_MULTIHOST_TEST=1): ~3 min")
+def test_two_processes_equal_one_process_on_four_devices(summary, tmp_path):
+    """Two processes of 2 forced CPU devices each (jax.distributed over localhost, gloo) run the same
+    4-device mesh through the CLI; process 0 writes every run's lines and evaluation."""
+    sets = [f"{k}={v}".replace(" ", "") for k, v in CFG.items() if k not in ("steps", "num_envs", "seeds", "alphas")]
+    procs = []
+    for i in range(2):
+        env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
+                   PYTHONPATH=ROOT, JAX_COORDINATOR_ADDRESS="localhost:12355", JAX_NUM_PROCESSES="2",
+                   JAX_PROCESS_ID=str(i))
+        cmd = [sys.executable, "-m", "hasd_jax", "train", "--seeds", "2", "--alphas", "0,0.5", "--steps", "480",
+               "--num-envs", "4", "--devices", "-1", "--name", "mh", "--out", str(tmp_path), "--no-progress",
+               "--set", *sets]
+        procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                      text=True))
+    logs = [p.communicate(timeout=900)[0] for p in procs]
+    assert all(p.returncode == 0 for p in procs), logs[0][-2000:] + logs[1][-2000:]
+    group = os.path.join(str(tmp_path), "nav2d", "hasd", "mh")
+    for r in ("s0_a0", "s0_a0.5", "s1_a0", "s1_a0.5"):
+        assert _lines(group, r) == _lines(summary["groups"]["four"], r)  # the same layout: bit for bit
+    assert json.load(open(os.path.join(group, "sharding.json")))["processes"] == 2
+    assert logs[0].count('{"run":') == 4 and logs[1].count('{"run":') == 0  # process 0 evaluates
 
 
 def test_bad_device_counts():
