@@ -11,6 +11,7 @@ STEPS   ?=
 OUT     ?= runs
 NAME    ?=
 TEACHER ?=
+DEVICES ?=
 RUN     ?=
 SCALE   ?= quick
 PORT    ?=
@@ -22,9 +23,9 @@ comma := ,
 
 TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS) --out $(OUT) \
 	$(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(STEPS),--steps $(STEPS)) $(if $(NAME),--name $(NAME)) \
-	$(if $(TEACHER),--teacher $(TEACHER))
+	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES))
 
-.PHONY: install install-test browser train eval test bench bench-rooms experiment label reward-model clean
+.PHONY: install install-test browser train eval test bench bench-sharding bench-rooms experiment label reward-model clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -39,7 +40,7 @@ install-test: $(BIN)/python browser  ## + test dependencies
 browser:  ## Debian's chromium for the labeling page's browser test (Playwright drives it; nothing is downloaded)
 	@command -v chromium >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
-train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=0.2 STEPS= OUT=runs
+train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=0.2 STEPS= OUT=runs DEVICES= (-1: all GPUs)
 	$(BIN)/python -m hasd_jax train $(TRAIN_ARGS)
 
 eval: install  ## make eval RUN=runs/nav2d/hasd/<name>
@@ -51,6 +52,9 @@ test: install-test  ## CPU smoke and correctness tests
 
 bench: install  ## bare-TQC ceiling, full step at 1/5/25/125 runs, fast preset, Hazard-Room Point 1/256 envs (GPU)
 	$(BIN)/python -m experiments.bench --out results/bench/bench_$(shell date +%Y%m%d).json
+
+bench-sharding: install  ## runs/s of the Nav2D alpha grid sharded over 1..all local GPUs (docs/multi_gpu.md)
+	$(BIN)/python -m experiments.bench_sharding --out results/bench/sharding_nav2d_$(shell date +%Y%m%d).json
 
 bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
 	$(BIN)/python -m experiments.bench_rooms --out results/bench/rooms_$(shell date +%Y%m%d).json
