@@ -39,8 +39,9 @@ def time_layout(cfg, devices: int | None, steps: int) -> dict:
         keys, alphas = rs.pad(keys, alphas)
     t = time.perf_counter()
     states = init(keys, alphas)
-    warm = tr.update_start + 10
-    states, _ = chunk(states, 0, warm)  # past the first update (also compiles)
+    warm = tr.update_start  # whole episodes, so the chunks take the episode scan
+    steps = max(1, round(steps / tr.horizon)) * tr.horizon
+    states, _ = chunk(states, 0, warm)  # up to the first update (also compiles)
     jax.block_until_ready(states)
     states, _ = chunk(states, warm, steps)  # compile the timed length
     jax.block_until_ready(states)
