@@ -106,8 +106,9 @@ def bench_row(env: str, method: str, runs: int, steps: int, preset: str, ceiling
     res.update(bare_tqc_updates_per_s=ceiling, ratio_to_bare=res["critic_updates_per_s_total"] / ceiling,
                ceiling_env_steps_per_s_per_run=ceiling / runs / cfg.sac.utd * cfg.num_envs,
                device=str(jax.devices()[0]), device_kind=jax.devices()[0].device_kind, backend=jax.default_backend())
-    if res["device_limit_mb"]:
-        res["max_runs_estimate"] = int(0.9 * res["device_limit_mb"] / max(res["state_mb_per_run"], 1e-9))
+    if res["device_limit_mb"] and res["peak_device_mb"]:
+        # peak device memory per run (state + buffers + temporaries); an upper bound on the batch
+        res["max_runs_estimate"] = int(0.9 * res["device_limit_mb"] / (res["peak_device_mb"] / runs))
     print(f"{env:<18} {preset:<5} runs={runs:4d} envs={cfg.num_envs:4d} {res['path']:<8} "
           f"{res['env_steps_per_s_per_run']:9.0f} env-steps/s/run  {res['critic_updates_per_s_total']:9.0f} upd/s  "
           f"bare {ceiling:9.0f}  ratio {res['ratio_to_bare']:.2f}  {res['state_mb_per_run']:.0f} MB/run  "
