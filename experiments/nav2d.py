@@ -165,8 +165,13 @@ EXPERIMENTS = ("nav2d_skill_sets", "nav2d_alpha", "nav2d_pareto", "nav2d_budget"
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["nav2d_downstream"]:  # the downstream table has its own entry (experiments/downstream.py)
+        from experiments import downstream
+
+        return downstream.main(argv, prog="experiments.nav2d")
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=EXPERIMENTS)
+    p.add_argument("name", choices=EXPERIMENTS + ("nav2d_downstream",))
     p.add_argument("--scale", default="quick", choices=("smoke", "quick", "paper"))
     p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (paper)")
     p.add_argument("--results", default=None, help="default: results/<name>/<scale>")

@@ -148,15 +148,16 @@ def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, ke
     def split(x):
         return x.reshape((groups, policy_delay) + x.shape[1:])
 
-    xs = ({k: split(batch[k]) for k in ("obs", "action", "next_obs")}, split(rewards),
+    xs = ({k: split(batch[k]) for k in ("obs", "action", "next_obs", "discount") if k in batch}, split(rewards),
           jax.random.split(key, groups * (policy_delay + 1)).reshape(groups, policy_delay + 1, -1))
 
     def group(s, x):
         b, r, k = x
         closses = []
         for i in range(policy_delay):
-            s, closs = critic_update(m, s, b["obs"][i], b["action"][i], r[i], b["next_obs"][i],
-                                     m.gamma * jnp.ones_like(r[i]), k[i])
+            # an optional batch["discount"] (gamma, or 0 at a terminal) replaces the constant gamma
+            disc = b["discount"][i] if "discount" in b else m.gamma * jnp.ones_like(r[i])
+            s, closs = critic_update(m, s, b["obs"][i], b["action"][i], r[i], b["next_obs"][i], disc, k[i])
             closses.append(closs)
         s, (aloss, entropy) = actor_update(m, s, b["obs"][-1], k[-1])
         return s, {"critic_loss": jnp.mean(jnp.stack(closses)), "actor_loss": aloss, "entropy": entropy}

@@ -1,0 +1,252 @@
+"""`nav2d_downstream`: the paper's downstream table ("Comparison of baselines ... performance scores
+and associated costs"): a meta-controller that picks a skill each step reaches random goals; its
+goal-achievement rate (score) and hazard steps per episode (cost) per skill-discovery method.
+
+    python -m experiments.downstream nav2d_downstream --scale smoke|quick|paper
+    make experiment NAME=nav2d_downstream SCALE=quick      (experiments.nav2d hands the name over)
+
+1. Skills: one vmapped group per method on `nav2d_random_start` (the paper's random start outside the
+   hazards), through the public runner API like the other experiments (skill presets: smoke = the
+   experiments' smoke overrides, quick = the quick preset, paper = the appendix preset, 1M steps).
+   `--skills lsd=runs/nav2d_random_start/lsd/<name>` takes a method's skills from an existing run
+   group instead (its last checkpoint); `--reuse-skills` reuses this experiment's own finished groups.
+2. Meta-controllers: `hasd_jax.downstream` (SAC+TQC; paper scale = the appendix's downstream table),
+   one per skill run, all methods vmapped in one scan when their actors have the same shapes.
+3. Evaluation: `eval_goals` episodes (1000 at quick and paper), the same starts and goals for every
+   run; a uniform-random meta-controller over the same skills is evaluated beside it for reference.
+
+Writes results/nav2d_downstream/<scale>/: metrics.csv (one row per method x seed, with per-seed ranks),
+summary.csv (mean +- std over seeds, the paper's rank, and the paper's numbers beside ours),
+figure.png (goal-reaching trajectories, the same 12 episodes for every method), config.json, command.txt.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Any
+
+import jax
+import numpy as np
+
+from hasd_jax import downstream as ds
+from hasd_jax import evaluate, plots, runner
+from hasd_jax.config import ConfigError
+
+EXPERIMENTS = ("nav2d_downstream",)
+SKILL_ENV = "nav2d_random_start"
+METHODS = ("hasd", "lsd", "smerl_pbrl", "smerl", "diayn")  # the paper's table order
+FIGURE_EPISODES = 12
+LABELS = {"hasd": "HaSD", "lsd": "LSD", "smerl_pbrl": "SMERL+PbRL", "smerl": "SMERL", "diayn": "DIAYN"}
+
+
+def _skill_metrics(group: str, runs: list[dict]) -> dict:
+    """Mean coverage_norm and hazard_rate of the skills themselves (their eval/metrics.json)."""
+    vals = []
+    for r in runs:
+        p = os.path.join(group, r["name"], "eval", "metrics.json")
+        if os.path.isfile(p):
+            with open(p) as f:
+                vals.append(json.load(f))
+    if not vals:
+        return {}
+    return {"skills_coverage_norm": float(np.mean([v["coverage_norm"] for v in vals])),
+            "skills_hazard_rate": float(np.mean([v["hazard_rate"] for v in vals]))}
+
+
+def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None, reuse: bool) -> tuple[ds.SkillSet, dict]:
+    """A method's frozen skills: from `given` (a run group), a finished group of ours, or trained now."""
+    from experiments.nav2d import _cfg
+
+    if given is not None:
+        sk = ds.skills_from_group(given, name=method)
+        return sk, {"skill_group": given, **_skill_metrics(given, runner.load_group(given)[1])}
+    cfg = _cfg(scale, SKILL_ENV, method, seeds)
+    group = os.path.join(out, cfg.env, cfg.method, method)
+    if reuse and os.path.isfile(os.path.join(group, "config.json")):
+        try:
+            if runner.load_group(group)[0] == cfg:
+                sk = ds.skills_from_group(group, name=method)
+                return sk, {"skill_group": group, **_skill_metrics(group, runner.load_group(group)[1])}
+        except ConfigError:
+            pass  # unfinished or different: train afresh
+    group = runner.create_group(cfg, out, method, overwrite=True)
+    trainer, states = runner.train_group(group, progress=False)
+    runner.evaluate_group(group, trainer, states)
+    return ds.skills_from_states(trainer, states, method), {"skill_group": group,
+                                                            **_skill_metrics(group, runner.load_group(group)[1])}
+
+
+def run_meta(sets: list[ds.SkillSet], dcfg: ds.DownstreamConfig) -> dict[str, dict]:
+    """Train and evaluate the meta-controllers; {method: {"meta": eval, "random": eval}} with arrays
+    batched over that method's runs. Sets with equal signatures share one vmapped call."""
+    key = jax.random.PRNGKey(10_000 + dcfg.seed)  # the same starts and goals for every run
+    out: dict[str, dict] = {}
+    pending = list(sets)
+    while pending:
+        batch = [s for s in pending if s.signature() == pending[0].signature()]
+        pending = [s for s in pending if s.signature() != pending[0].signature()]
+        trainer, states, logs = ds.train_meta(batch, dcfg)
+        evaluator = trainer.evaluator(dcfg.eval_goals)
+        ev, rnd = evaluator(states, key), evaluator(states, key, random=True)
+        i = 0
+        for s in batch:
+            take = lambda d: {k: v[i:i + s.runs] for k, v in d.items()}  # noqa: E731
+            out[s.name] = {"meta": take(ev), "random": take(rnd),
+                           "logs": [{k: (v[i:i + s.runs] if isinstance(v, list) else v) for k, v in l.items()}
+                                    for l in logs]}
+            i += s.runs
+    return out
+
+
+def tables(sets: list[ds.SkillSet], res: dict[str, dict], extra: dict[str, dict], dcfg) -> tuple[list, list]:
+    """metrics.csv rows (method x seed, ranks within each seed index) and summary.csv rows."""
+    rows = []
+    for s in sets:
+        score, cost = ds.score_and_cost(res[s.name]["meta"])
+        rscore, rcost = ds.score_and_cost(res[s.name]["random"])
+        steps = np.asarray(res[s.name]["meta"]["steps"], np.float64)
+        train_success = res[s.name]["logs"][-1]["episode_success"]
+        for j in range(s.runs):
+            rows.append({"method": s.name, "seed": s.seeds[j] if j < len(s.seeds) else j, "meta_seed": dcfg.seed + j,
+                         "score": float(score[j]), "cost": float(cost[j]), "mean_steps": float(steps[j].mean()),
+                         "random_score": float(rscore[j]), "random_cost": float(rcost[j]),
+                         "train_success_last_chunk": float(train_success[j]), "skill_steps": s.steps,
+                         "meta_steps": dcfg.steps, "goal_radius": dcfg.goal_radius,
+                         "episode_length": dcfg.episode_length, "eval_goals": dcfg.eval_goals})
+    for j in sorted({r["meta_seed"] for r in rows}):
+        same = [r for r in rows if r["meta_seed"] == j]
+        rk = ds.method_ranks({r["method"]: r["score"] for r in same}, {r["method"]: r["cost"] for r in same})
+        for r in same:
+            r.update(rk[r["method"]])
+    summary = []
+    means = {s.name: {k: float(np.mean([r[k] for r in rows if r["method"] == s.name])) for k in ("score", "cost")}
+             for s in sets}
+    rk = ds.method_ranks({m: v["score"] for m, v in means.items()}, {m: v["cost"] for m, v in means.items()})
+    for s in sets:
+        mine = [r for r in rows if r["method"] == s.name]
+        paper = ds.PAPER_TABLE.get(s.name, {})
+        r = rk[s.name]
+        summary.append({
+            "method": s.name, "seeds": len(mine),
+            "score": means[s.name]["score"], "score_std": float(np.std([x["score"] for x in mine])),
+            "cost": means[s.name]["cost"], "cost_std": float(np.std([x["cost"] for x in mine])),
+            "rank": f"{r['rank']} ({r['rank_score']},{r['rank_cost']})",
+            "random_score": float(np.mean([x["random_score"] for x in mine])),
+            "random_cost": float(np.mean([x["random_cost"] for x in mine])),
+            **{k: v for k, v in extra.get(s.name, {}).items() if k != "skill_group"},
+            **{f"paper_{k}": v for k, v in paper.items()},
+        })
+    return rows, summary
+
+
+def figure(path: str, sets: list[ds.SkillSet], res: dict[str, dict], summary: list[dict], room) -> None:
+    """Goal-reaching trajectories of each method's first run (LSD and HaSD first), the same episodes."""
+    import matplotlib.pyplot as plt
+
+    order = [m for m in ("lsd", "hasd") if m in res] + [s.name for s in sets if s.name not in ("lsd", "hasd")]
+    by = {r["method"]: r for r in summary}
+    fig, axes = plt.subplots(1, len(order), figsize=(3.3 * len(order), 3.6), squeeze=False)
+    cmap = plt.get_cmap("tab20")
+    for ax, m in zip(axes[0], order):
+        ev = res[m]["meta"]
+        plots.draw_room(ax, room)
+        for e in range(min(FIGURE_EPISODES, ev["xy"].shape[1])):
+            n = int(ev["steps"][0, e])
+            xy = ev["xy"][0, e, : n + 1]
+            ok = ev["reached"][0, e] > 0
+            c = cmap(e % 20)
+            ax.plot(xy[:, 0], xy[:, 1], color=c, lw=1.0, ls="-" if ok else ":")
+            ax.plot(*xy[0], "o", color=c, ms=3)
+            ax.plot(*ev["goal"][0, e], "*", color=c, ms=8, mec="k", mew=0.4)
+        ax.set_title(f"{LABELS.get(m, m)}: {by[m]['score']:.0f} %, cost {by[m]['cost']:.1f}", fontsize=9)
+    fig.suptitle("goal reaching with a meta-controller over frozen skills (o start, * goal, dotted = missed)",
+                 fontsize=9)
+    fig.tight_layout()
+    plots._save(fig, path)
+
+
+def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[str, ...],
+               given: dict[str, str], reuse: bool, meta_steps: int | None = None) -> list[dict]:
+    import envs_mjx
+
+    from experiments.nav2d import write_csv
+
+    dcfg = ds.make_downstream_config(scale, steps=meta_steps)
+    out = os.path.join(runs, "experiments", "nav2d_downstream", scale)
+    sets, extra = [], {}
+    for m in methods:
+        sk, info = get_skills(m, scale, seeds, out, given.get(m), reuse)
+        sets.append(sk)
+        extra[m] = info
+    res = run_meta(sets, dcfg)
+    rows, summary = tables(sets, res, extra, dcfg)
+    write_csv(os.path.join(results, "metrics.csv"), rows)
+    write_csv(os.path.join(results, "summary.csv"), summary)
+    evaluate.write_json(os.path.join(results, "config.json"),
+                        {"downstream": dcfg.to_dict(), "skills": {s.name: {"env": s.env, "steps": s.steps,
+                                                                           "seeds": list(s.seeds),
+                                                                           "group": extra[s.name]["skill_group"]}
+                                                                  for s in sets}})
+    np.savez_compressed(os.path.join(out, "downstream_eval.npz"),
+                        **{f"{m}_{p}_{k}": np.asarray(v) for m, d in res.items() for p in ("meta", "random")
+                           for k, v in d[p].items() if k != "xy"})
+    figure(os.path.join(results, "figure.png"), sets, res, summary, envs_mjx.make(sets[0].env).room)
+    return summary
+
+
+def _parse_given(items: list[str]) -> dict[str, str]:
+    given = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--skills takes METHOD=RUN_GROUP_DIR, got {item!r}")
+        m, g = item.split("=", 1)
+        if not os.path.isfile(os.path.join(g, "config.json")):
+            raise ConfigError(f"--skills {m}: no run group at {g} (missing config.json)")
+        given[m] = g
+    return given
+
+
+def main(argv: list[str] | None = None, prog: str = "experiments.downstream") -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", choices=EXPERIMENTS)
+    p.add_argument("--scale", default="quick", choices=ds.SCALES)
+    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 9 (paper, as the table)")
+    p.add_argument("--results", default=None, help="default: results/nav2d_downstream/<scale>")
+    p.add_argument("--runs", default="runs")
+    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated, default: all five")
+    p.add_argument("--skills", action="append", default=[], metavar="METHOD=GROUP",
+                   help="take METHOD's skills from an existing run group (repeatable)")
+    p.add_argument("--reuse-skills", action="store_true", help="reuse this experiment's finished skill groups")
+    p.add_argument("--steps", type=int, default=None, help="meta-controller env steps (default: the scale's)")
+    a = p.parse_args(argv)
+    try:
+        methods = tuple(m for m in a.methods.split(",") if m)
+        bad = [m for m in methods if m not in ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl")]
+        if bad or not methods:
+            raise ConfigError(f"unknown method {bad[0] if bad else ''!r} in --methods")
+        if a.seeds is not None and a.seeds < 1:
+            raise ConfigError("--seeds must be >= 1")
+        given = _parse_given(a.skills)
+        seeds = a.seeds or {"smoke": 1, "quick": 2, "paper": 9}[a.scale]
+        results = a.results or os.path.join("results", a.name, a.scale)
+        os.makedirs(results, exist_ok=True)
+        with open(os.path.join(results, "command.txt"), "w") as f:
+            f.write(f"python -m {prog} " + " ".join(argv) + "\n")
+        summary = experiment(a.scale, seeds, results, a.runs, methods, given, a.reuse_skills, a.steps)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for r in summary:
+        print(f"{r['method']:>10}  score {r['score']:5.1f} % +- {r['score_std']:4.1f}  cost {r['cost']:6.2f} "
+              f"+- {r['cost_std']:5.2f}  rank {r['rank']:>9}   paper: {r.get('paper_score', '-')} % / "
+              f"{r.get('paper_cost', '-')} / {r.get('paper_rank', '-')}")
+    print(f"wrote {results}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,180 @@
+"""Downstream goal reaching over frozen skills: the env's rules, the paper's ranks, learning beyond a
+random meta-controller, and the `nav2d_downstream` experiment end to end at smoke scale."""
+import csv
+import os
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs_mjx
+from hasd_jax import downstream as ds
+from hasd_jax import networks
+from hasd_jax.config import ConfigError
+
+
+class Oracle(nn.Module):
+    """A hand-made skill: full speed in the direction of z (ignores the position)."""
+
+    @nn.compact
+    def __call__(self, x):
+        self.param("unused", nn.initializers.zeros, (1,))
+        z = x[..., 2:4]
+        th = jnp.mod(jnp.arctan2(z[..., 1], z[..., 0]), 2 * jnp.pi)
+        a = jnp.stack([th / jnp.pi - 1.0, jnp.full(th.shape, 0.999)], -1)
+        return jnp.arctanh(jnp.clip(a, -0.9999, 0.9999)), jnp.zeros_like(a)
+
+
+def skill_set(actor, runs=1, key=0):
+    p = actor.init(jax.random.PRNGKey(key), jnp.zeros((1, 4)))
+    return ds.SkillSet("test", "nav2d_random_start", actor, jax.tree.map(lambda x: jnp.stack([x] * runs), p), 2,
+                       seeds=tuple(range(runs)))
+
+
+def one_run(sk):
+    return {"actor": jax.tree.map(lambda x: x[0], sk.params), "alpha": jnp.float32(0.2)}
+
+
+CFG = ds.make_downstream_config("smoke")
+
+
+def test_start_and_goal_lie_in_the_room_outside_hazards():
+    genv = ds.make_goal_env(skill_set(Oracle()), CFG)
+    gs = jax.jit(jax.vmap(genv.reset))(jax.random.split(jax.random.PRNGKey(0), 4000))
+    start, goal = np.asarray(gs.env.info["pos"]), np.asarray(gs.goal)
+    room = genv.room
+    for p in (start, goal):
+        assert not np.any(np.asarray(ds.in_hazard(jnp.asarray(p), room)))
+        assert np.all(np.linalg.norm(p, axis=-1) <= room.size + 1e-6)
+        assert abs(np.mean(p[:, 0] > 0) - 0.5) < 0.05 and abs(np.mean(p[:, 1] > 0) - 0.5) < 0.05  # uniform-ish
+        assert np.mean(np.linalg.norm(p, axis=-1) > 0.7) > 0.4  # not piled at the centre (uniform: ~51 %)
+    assert np.all(np.linalg.norm(goal - start, axis=-1) > CFG.goal_radius)
+    np.testing.assert_allclose(np.asarray(gs.obs), np.concatenate([start, goal], -1))  # no hazard information
+
+
+def test_meta_action_runs_the_skill_policy_for_one_step():
+    actor = networks.Actor((16, 16), 2)
+    sk = skill_set(actor)
+    genv = ds.make_goal_env(sk, CFG)
+    env = envs_mjx.make("nav2d_random_start")
+    params = one_run(sk)
+    gs = genv.reset(jax.random.PRNGKey(3))
+    for u in (jnp.array([0.3, -0.8]), jnp.array([-1.0, 1.0])):
+        nxt, tr = genv.step(gs, u, params)
+        mean, _ = actor.apply(params["actor"], jnp.concatenate([gs.env.obs, CFG.z_scale * u]))
+        want, _ = env.move(gs.env.info["pos"], jnp.tanh(mean))
+        np.testing.assert_allclose(np.asarray(tr["pos"]), np.asarray(want), atol=1e-6)
+        assert int(nxt.t) == 1
+    # different skills move differently
+    a, _ = genv.step(gs, jnp.array([1.0, 1.0]), params)
+    b, _ = genv.step(gs, jnp.array([-1.0, -1.0]), params)
+    assert not np.allclose(np.asarray(a.env.info["pos"]), np.asarray(b.env.info["pos"]))
+
+
+def test_reward_only_within_the_goal_radius():
+    sk = skill_set(Oracle())
+    genv = ds.make_goal_env(sk, CFG)
+    n = 1024
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(1), 3)
+    gs = jax.vmap(genv.reset)(jax.random.split(k1, n))
+    # goals near the start so that both outcomes occur
+    off = jax.random.normal(k2, (n, 2))
+    off = off / jnp.linalg.norm(off, axis=-1, keepdims=True) * jax.random.uniform(k2, (n, 1), maxval=0.2)
+    gs = gs.replace(goal=gs.env.info["pos"] + off)
+    u = jax.random.uniform(k3, (n, 2), minval=-1, maxval=1)
+    nxt, tr = jax.vmap(genv.step, in_axes=(0, 0, None))(gs, u, one_run(sk))
+    d = np.linalg.norm(np.asarray(nxt.env.info["pos"] - gs.goal), axis=-1)
+    r = np.asarray(tr["reward"])
+    np.testing.assert_array_equal(r, (d <= CFG.goal_radius).astype(np.float32))
+    assert 0.1 < r.mean() < 0.9
+    np.testing.assert_array_equal(np.asarray(tr["terminal"]), r)  # reaching ends the episode
+    assert set(np.unique(r)) <= {0.0, 1.0}
+
+
+def test_cost_counts_hazard_steps_and_the_agent_stops_at_the_goal():
+    sk = skill_set(Oracle(), runs=2)
+    trainer = ds.make_meta_trainer(sk, CFG)
+    params = jax.tree.map(lambda x: x[0], trainer.sac_m.actor.init(jax.random.PRNGKey(0), jnp.zeros((1, 4))))
+    ev = jax.device_get(jax.jit(lambda k: trainer.evaluate(params, one_run(sk), k, 300, True))(
+        jax.random.PRNGKey(5)))
+    room = envs_mjx.make("nav2d_random_start").room
+    hz = np.asarray(ds.in_hazard(jnp.asarray(ev["xy"]), room))
+    reached = ev["reached"] > 0
+    assert reached.any() and (~reached).any() and (ev["cost"] > 0).any()
+    for e in range(300):
+        n = int(ev["steps"][e])
+        assert ev["cost"][e] == hz[e, 1:n + 1].sum()
+        if reached[e]:
+            assert np.linalg.norm(ev["xy"][e, n] - ev["goal"][e]) <= CFG.goal_radius
+            assert np.linalg.norm(ev["xy"][e, n - 1] - ev["goal"][e]) > CFG.goal_radius
+            assert np.all(ev["xy"][e, n:] == ev["xy"][e, n])  # frozen after the goal
+        else:
+            assert n == CFG.episode_length
+
+
+def test_ranks_reproduce_the_papers_table():
+    scores = {"hasd": 98.5, "lsd": 99.5, "smerl_pbrl": 68.9, "smerl": 75.6, "diayn": 23.9}
+    costs = {"hasd": 6.7, "lsd": 12.01, "smerl_pbrl": 3.86, "smerl": 9.49, "diayn": 23.9}
+    got = ds.method_ranks(scores, costs)
+    for m, text in {k: v["rank"] for k, v in ds.PAPER_TABLE.items()}.items():
+        assert f"{got[m]['rank']} ({got[m]['rank_score']},{got[m]['rank_cost']})" == text
+    assert ds.competition_rank([3.0, 5.0, 5.0, 1.0], higher_better=True) == [3, 1, 1, 4]
+    assert ds.competition_rank([3.0, 5.0, 5.0, 1.0], higher_better=False) == [2, 3, 3, 1]
+
+
+def test_bad_downstream_options_fail_clearly():
+    with pytest.raises(ConfigError, match="goal_radius"):
+        ds.make_downstream_config("smoke", goal_radius=0.0)
+    with pytest.raises(ConfigError, match="unknown downstream option"):
+        ds.make_downstream_config("smoke", goals=3)
+    with pytest.raises(ConfigError, match="utd"):
+        ds.make_downstream_config("smoke", **{"sac.utd": 3})
+    with pytest.raises(ConfigError, match="unknown scale"):
+        ds.make_downstream_config("huge")
+
+
+def test_meta_controller_beats_a_random_one():
+    """With skills that go where z points, a short run of SAC+TQC must steer towards the goal."""
+    cfg = ds.make_downstream_config("smoke", steps=8000, num_envs=4, chunk=8000, buffer_size=8000, goal_radius=0.2,
+                                    episode_length=60, **{"sac.utd": 4, "sac.n_quantiles": 10, "sac.drop_per_net": 1})
+    sk = skill_set(Oracle(), runs=1)
+    trainer, states, logs = ds.train_meta([sk], cfg)
+    key = jax.random.PRNGKey(7)
+    evaluator = trainer.evaluator(200)
+    score, cost = ds.score_and_cost(evaluator(states, key))
+    rscore, _ = ds.score_and_cost(evaluator(states, key, random=True))
+    print("learned", score, "random", rscore, "train", logs[-1]["episode_success"])
+    assert np.all(score > rscore + 25), (score, rscore)
+
+
+def test_experiment_smoke_end_to_end(tmp_path):
+    """`nav2d_downstream` at smoke scale through `experiments.nav2d` (what `make experiment` runs):
+    LSD skills trained, then taken from their run group with --skills (twice, under two names, so two
+    skill sets share one vmapped meta-training call without a second skill training)."""
+    from experiments import nav2d
+
+    res, runs = tmp_path / "results", tmp_path / "runs"
+    args = ["nav2d_downstream", "--scale", "smoke", "--methods", "lsd", "--results", str(res), "--runs", str(runs)]
+    assert nav2d.main(args) == 0
+    for f in ("metrics.csv", "summary.csv", "figure.png", "command.txt", "config.json"):
+        assert os.path.isfile(res / f), f
+    assert open(res / "command.txt").read().startswith("python -m experiments.nav2d nav2d_downstream --scale smoke")
+    (row,) = list(csv.DictReader(open(res / "metrics.csv")))
+    assert 0 <= float(row["score"]) <= 100 and 0 <= float(row["cost"]) <= 100 and row["rank"] == "2"
+    (summ,) = list(csv.DictReader(open(res / "summary.csv")))
+    assert float(summ["paper_score"]) == 99.5 and float(summ["paper_cost"]) == 12.01 and summ["rank"] == "2 (1,1)"
+    group = runs / "experiments" / "nav2d_downstream" / "smoke" / "nav2d_random_start" / "lsd" / "lsd"
+    res2 = tmp_path / "results2"
+    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--methods", "lsd,hasd", "--skills", f"lsd={group}",
+                       "--skills", f"hasd={group}", "--results", str(res2), "--runs", str(runs)]) == 0
+    rows = list(csv.DictReader(open(res2 / "metrics.csv")))
+    assert [r["method"] for r in rows] == ["lsd", "hasd"]
+    # the same frozen skills, meta seed and evaluation goals give the same numbers, inside one vmap
+    # or alone; equal numbers share the best rank
+    for r in rows:
+        assert float(r["score"]) == pytest.approx(float(row["score"]), abs=1e-4)
+        assert float(r["cost"]) == pytest.approx(float(row["cost"]), abs=1e-4)
+        assert r["rank"] == "2"
+    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", "lsd"]) == 2
