@@ -68,7 +68,10 @@ def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None,
         try:
             if runner.load_group(group)[0] == cfg:
                 sk = ds.skills_from_group(group, name=method)
-                return sk, {"skill_group": group, **_skill_metrics(group, runner.load_group(group)[1])}
+                runs_meta = runner.load_group(group)[1]
+                if not _skill_metrics(group, runs_meta):
+                    runner.evaluate_group(group)  # our own group, finished but not yet evaluated
+                return sk, {"skill_group": group, **_skill_metrics(group, runs_meta)}
         except ConfigError:
             pass  # unfinished or different: train afresh
     group = runner.create_group(cfg, out, method, overwrite=True)

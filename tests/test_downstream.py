@@ -149,10 +149,17 @@ def test_meta_controller_beats_a_random_one():
     assert np.all(score > rscore + 25), (score, rscore)
 
 
+def test_skill_sets_stack_only_when_shapes_match():
+    a, b = skill_set(networks.Actor((16, 16), 2), runs=2), skill_set(networks.Actor((16, 16), 2), runs=3, key=1)
+    sk = ds.stack_skill_sets([a, b])
+    assert jax.tree.leaves(sk["actor"])[0].shape[0] == 5 and sk["alpha"].shape == (5,)
+    with pytest.raises(ConfigError, match="differ"):
+        ds.stack_skill_sets([a, skill_set(networks.Actor((8, 8), 2))])
+
+
 def test_experiment_smoke_end_to_end(tmp_path):
-    """`nav2d_downstream` at smoke scale through `experiments.nav2d` (what `make experiment` runs):
-    LSD skills trained, then taken from their run group with --skills (twice, under two names, so two
-    skill sets share one vmapped meta-training call without a second skill training)."""
+    """`nav2d_downstream` at smoke scale through `experiments.nav2d` (what `make experiment` runs), for
+    LSD (skills trained, then the meta-controller); its run group then gives the same skills back."""
     from experiments import nav2d
 
     res, runs = tmp_path / "results", tmp_path / "runs"
@@ -165,16 +172,15 @@ def test_experiment_smoke_end_to_end(tmp_path):
     assert 0 <= float(row["score"]) <= 100 and 0 <= float(row["cost"]) <= 100 and row["rank"] == "2"
     (summ,) = list(csv.DictReader(open(res / "summary.csv")))
     assert float(summ["paper_score"]) == 99.5 and float(summ["paper_cost"]) == 12.01 and summ["rank"] == "2 (1,1)"
+    assert 0 < float(summ["skills_coverage_norm"]) <= 1.2
+    # --skills METHOD=GROUP restores the trained actors: they replay the group's own evaluation rollouts
     group = runs / "experiments" / "nav2d_downstream" / "smoke" / "nav2d_random_start" / "lsd" / "lsd"
-    res2 = tmp_path / "results2"
-    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--methods", "lsd,hasd", "--skills", f"lsd={group}",
-                       "--skills", f"hasd={group}", "--results", str(res2), "--runs", str(runs)]) == 0
-    rows = list(csv.DictReader(open(res2 / "metrics.csv")))
-    assert [r["method"] for r in rows] == ["lsd", "hasd"]
-    # the same frozen skills, meta seed and evaluation goals give the same numbers, inside one vmap
-    # or alone; equal numbers share the best rank
-    for r in rows:
-        assert float(r["score"]) == pytest.approx(float(row["score"]), abs=1e-4)
-        assert float(r["cost"]) == pytest.approx(float(row["cost"]), abs=1e-4)
-        assert r["rank"] == "2"
+    sk = ds.skills_from_group(str(group))
+    assert (sk.name, sk.env, sk.runs, sk.steps) == ("lsd", "nav2d_random_start", 1, 6000)
+    roll = np.load(group / "s0" / "eval" / "rollouts.npz")
+    xy, z = jnp.asarray(roll["agent_xy"][:20]), jnp.asarray(roll["z"][:20])
+    a = ds.skill_action(sk.actor, {"actor": jax.tree.map(lambda x: x[0], sk.params)}, xy[:, 0], z, False)
+    nxt = jax.vmap(envs_mjx.make("nav2d_random_start").move)(xy[:, 0], a)[0]
+    np.testing.assert_allclose(np.asarray(nxt), np.asarray(xy[:, 1]), atol=1e-5)
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", "lsd"]) == 2
+    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", f"lsd={tmp_path}/nothing"]) == 2
