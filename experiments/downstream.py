@@ -9,7 +9,8 @@ goal-achievement rate (score) and hazard steps per episode (cost) per skill-disc
    hazards), through the public runner API like the other experiments (skill presets: smoke = the
    experiments' smoke overrides, quick = the quick preset, paper = the appendix preset, 1M steps).
    `--skills lsd=runs/nav2d_random_start/lsd/<name>` takes a method's skills from an existing run
-   group instead (its last checkpoint); `--reuse-skills` reuses this experiment's own finished groups.
+   group instead (its last checkpoint); `--reuse-skills` reuses this experiment's own finished groups;
+   `--skill-steps N` / `--steps N` shorten skill / meta-controller training (say so when reporting).
 2. Meta-controllers: `hasd_jax.downstream` (SAC+TQC; paper scale = the appendix's downstream table),
    one per skill run, all methods vmapped in one scan when their actors have the same shapes.
 3. Evaluation: `eval_goals` episodes (1000 at quick and paper), the same starts and goals for every
@@ -22,6 +23,7 @@ figure.png (goal-reaching trajectories, the same 12 episodes for every method), 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -32,7 +34,7 @@ import numpy as np
 
 from hasd_jax import downstream as ds
 from hasd_jax import evaluate, plots, runner
-from hasd_jax.config import ConfigError
+from hasd_jax.config import ConfigError, validate
 
 EXPERIMENTS = ("nav2d_downstream",)
 SKILL_ENV = "nav2d_random_start"
@@ -55,7 +57,8 @@ def _skill_metrics(group: str, runs: list[dict]) -> dict:
             "skills_hazard_rate": float(np.mean([v["hazard_rate"] for v in vals]))}
 
 
-def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None, reuse: bool) -> tuple[ds.SkillSet, dict]:
+def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None, reuse: bool,
+               skill_steps: int | None = None) -> tuple[ds.SkillSet, dict]:
     """A method's frozen skills: from `given` (a run group), a finished group of ours, or trained now."""
     from experiments.nav2d import _cfg
 
@@ -63,6 +66,9 @@ def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None,
         sk = ds.skills_from_group(given, name=method)
         return sk, {"skill_group": given, **_skill_metrics(given, runner.load_group(given)[1])}
     cfg = _cfg(scale, SKILL_ENV, method, seeds)
+    if skill_steps:
+        cfg = dataclasses.replace(cfg, steps=skill_steps)
+        validate(cfg)
     group = os.path.join(out, cfg.env, cfg.method, method)
     if reuse and os.path.isfile(os.path.join(group, "config.json")):
         try:
@@ -171,7 +177,8 @@ def figure(path: str, sets: list[ds.SkillSet], res: dict[str, dict], summary: li
 
 
 def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[str, ...],
-               given: dict[str, str], reuse: bool, meta_steps: int | None = None) -> list[dict]:
+               given: dict[str, str], reuse: bool, meta_steps: int | None = None,
+               skill_steps: int | None = None) -> list[dict]:
     import envs_mjx
 
     from experiments.nav2d import write_csv
@@ -180,7 +187,7 @@ def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[s
     out = os.path.join(runs, "experiments", "nav2d_downstream", scale)
     sets, extra = [], {}
     for m in methods:
-        sk, info = get_skills(m, scale, seeds, out, given.get(m), reuse)
+        sk, info = get_skills(m, scale, seeds, out, given.get(m), reuse, skill_steps)
         sets.append(sk)
         extra[m] = info
     res = run_meta(sets, dcfg)
@@ -225,6 +232,7 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
                    help="take METHOD's skills from an existing run group (repeatable)")
     p.add_argument("--reuse-skills", action="store_true", help="reuse this experiment's finished skill groups")
     p.add_argument("--steps", type=int, default=None, help="meta-controller env steps (default: the scale's)")
+    p.add_argument("--skill-steps", type=int, default=None, help="skill-training env steps (default: the scale's)")
     a = p.parse_args(argv)
     try:
         methods = tuple(m for m in a.methods.split(",") if m)
@@ -239,7 +247,8 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
         os.makedirs(results, exist_ok=True)
         with open(os.path.join(results, "command.txt"), "w") as f:
             f.write(f"python -m {prog} " + " ".join(argv) + "\n")
-        summary = experiment(a.scale, seeds, results, a.runs, methods, given, a.reuse_skills, a.steps)
+        summary = experiment(a.scale, seeds, results, a.runs, methods, given, a.reuse_skills, a.steps,
+                             a.skill_steps)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -96,7 +96,7 @@ def test_reward_only_within_the_goal_radius():
 def test_cost_counts_hazard_steps_and_the_agent_stops_at_the_goal():
     sk = skill_set(Oracle(), runs=2)
     trainer = ds.make_meta_trainer(sk, CFG)
-    params = jax.tree.map(lambda x: x[0], trainer.sac_m.actor.init(jax.random.PRNGKey(0), jnp.zeros((1, 4))))
+    params = trainer.sac_m.actor.init(jax.random.PRNGKey(0), jnp.zeros((1, 4)))
     ev = jax.device_get(jax.jit(lambda k: trainer.evaluate(params, one_run(sk), k, 300, True))(
         jax.random.PRNGKey(5)))
     room = envs_mjx.make("nav2d_random_start").room
