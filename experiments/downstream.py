@@ -27,7 +27,6 @@ import dataclasses
 import json
 import os
 import sys
-from typing import Any
 
 import jax
 import numpy as np
