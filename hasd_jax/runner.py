@@ -356,12 +356,13 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
     cfg, runs = load_group(group)
     if trainer is None:
         trainer = make_trainer(cfg)
+    trained_steps = trainer.total_steps * cfg.num_envs  # what a finished run trained
     if states is None:
         init, _, keys, run_alphas, rs = _setup_states(group, cfg, trainer, runs, devices, resume=True)
         restored = restore_checkpoint(group, _restore_target(group, init, keys, run_alphas, rs))
         if restored is None:
             raise ConfigError(f"no checkpoint in {group}/checkpoints to evaluate")
-        states = restored[1]
+        trained_steps, states = restored  # a run cut short is evaluated at its last checkpoint
     actors = states.sac.actor
     if sharding.is_sharded(actors):
         actors = sharding.to_host(actors)
@@ -387,7 +388,7 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         if eval_alphas is not None:
             metrics["per_alpha"] = {f"{a:g}": evaluate.metrics_from_rollouts(p, trainer.env.room) for a, p in parts}
         metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], "alpha": r["alpha"],
-                        "steps": cfg.steps})
+                        "steps": int(trained_steps), "configured_steps": cfg.steps})
         evaluate.write_json(os.path.join(run_dir, "eval", "metrics.json"), metrics)
         titles = [(f"{cfg.method} alpha={a:g}" if a is not None else f"{cfg.method}") for a, _ in parts]
         box = [p["box_xy"] for _, p in parts] if "box_xy" in merged else None

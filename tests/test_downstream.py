@@ -176,7 +176,7 @@ def test_experiment_smoke_end_to_end(tmp_path):
     # --skills METHOD=GROUP restores the trained actors: they replay the group's own evaluation rollouts
     group = runs / "experiments" / "nav2d_downstream" / "smoke" / "nav2d_random_start" / "lsd" / "lsd"
     sk = ds.skills_from_group(str(group))
-    assert (sk.name, sk.env, sk.runs, sk.steps) == ("lsd", "nav2d_random_start", 1, 6000)
+    assert (sk.name, sk.env, sk.runs, sk.steps) == ("lsd", "nav2d_random_start", 1, nav2d.SMOKE_STEPS)
     roll = np.load(group / "s0" / "eval" / "rollouts.npz")
     xy, z = jnp.asarray(roll["agent_xy"][:20]), jnp.asarray(roll["z"][:20])
     a = ds.skill_action(sk.actor, {"actor": jax.tree.map(lambda x: x[0], sk.params)}, xy[:, 0], z, False)
