@@ -50,6 +50,7 @@ class Eval:
     run: str
     alphas: Optional[str] = None  # alpha-HaSD: evaluate at these alphas instead of the training set
     devices: Optional[int] = None  # restore a sharded checkpoint onto these devices (default: as trained)
+    sample_actions: bool = False  # roll out sampled actions -> eval_sampled/ (default: mean actions -> eval/)
 
 
 @dataclasses.dataclass
@@ -118,7 +119,8 @@ def cmd_train(a: Train) -> int:
 def cmd_eval(a: Eval) -> int:
     from hasd_jax import runner
 
-    results = runner.evaluate_group(a.run, alphas=parse_floats(a.alphas, "alphas"), devices=a.devices)
+    results = runner.evaluate_group(a.run, alphas=parse_floats(a.alphas, "alphas"), devices=a.devices,
+                                    sample_actions=a.sample_actions)
     for name, m in results.items():
         print(json.dumps({"run": name, **{k: m[k] for k in ("coverage", "coverage_norm", "alignment",
                                                             "alignment_norm", "hazard_rate")}}))

@@ -17,13 +17,16 @@ from envs_mjx.core import RoomSpec
 from hasd_jax import tqc
 
 
-def make_rollout(trainer):
+def make_rollout(trainer, sample_actions: bool = False):
     """The jitted rollout of `trainer`'s env and policy: (actor_params, key, z, alpha) -> arrays.
 
     Build it once per trainer and pass it to `rollout_skills`, so every run and alpha of a group
-    reuses one compilation.
+    reuses one compilation. `sample_actions` draws from the policy instead of taking its mean
+    action (LSD's convention): Nav2D's heading wraps at a0 = +-1, where a wide Gaussian's samples and
+    its mean can point opposite ways, so the two can tell different stories about a skill.
     """
-    return jax.jit(lambda params, key, z, alpha: _rollout(trainer, params, key, z, alpha, trainer.horizon))
+    return jax.jit(lambda params, key, z, alpha: _rollout(trainer, params, key, z, alpha, trainer.horizon,
+                                                          sample_actions))
 
 
 def rollout_skills(trainer, actor_params, key: jax.Array, num: int, alpha: float | None = None,
@@ -41,22 +44,23 @@ def rollout_skills(trainer, actor_params, key: jax.Array, num: int, alpha: float
     return jax.device_get(rollout(actor_params, kr, z, a))
 
 
-def _rollout(trainer, actor_params, key, z, alpha, T):
+def _rollout(trainer, actor_params, key, z, alpha, T, sample_actions: bool = False):
     env = trainer.env
 
     def one(k, zi, ai):
         s0 = env.reset(k)
+        step_keys = jax.random.split(jax.random.fold_in(k, 1), T)
 
-        def body(s, _):
+        def body(s, kt):
             obs = trainer.policy_obs(s.obs, zi, ai)
-            action = tqc.act(trainer.sac_m, actor_params, obs, None)
+            action = tqc.act(trainer.sac_m, actor_params, obs, kt if sample_actions else None)
             s = env.step(s, action)
             out = {"pos": s.info["pos"], "reward": s.reward, "cost": s.info["cost"]}
             if "box" in s.info:
                 out["box"] = s.info["box"]
             return s, out
 
-        _, traj = jax.lax.scan(body, s0, None, length=T)
+        _, traj = jax.lax.scan(body, s0, step_keys)
         first = {"pos": s0.info["pos"][None]}
         if "box" in s0.info:
             first["box"] = s0.info["box"][None]

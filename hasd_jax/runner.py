@@ -346,8 +346,12 @@ def _reward_view(reward: Any) -> Any:
 
 
 def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = None,
-                   alphas: tuple[float, ...] | None = None, devices: int | None = None) -> dict[str, dict]:
+                   alphas: tuple[float, ...] | None = None, devices: int | None = None,
+                   sample_actions: bool = False) -> dict[str, dict]:
     """Roll out each run's skills, write eval/ and plots/; returns {run name: metrics}.
+
+    `sample_actions` rolls out sampled instead of mean actions and writes eval_sampled/ and
+    plots/skills_sampled.png beside the mean-action results.
 
     A sharded group (states given sharded, or a checkpoint restored onto `devices`, by default the
     count it was trained with) is evaluated by process 0 alone from a host copy of the actors; the
@@ -370,12 +374,13 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
             return {}
     eval_alphas = alphas if alphas is not None else (tuple(cfg.alpha_set) if trainer.method.alpha_input else None)
     results = {}
-    rollout = evaluate.make_rollout(trainer)
+    rollout = evaluate.make_rollout(trainer, sample_actions)
+    eval_dir, skills_png = ("eval_sampled", "skills_sampled.png") if sample_actions else ("eval", "skills.png")
     for i, r in enumerate(runs):
         actor = jax.tree.map(lambda x: x[i], actors)
         key = jax.random.PRNGKey(10_000 + r["seed"])
         run_dir = os.path.join(group, r["name"])
-        os.makedirs(os.path.join(run_dir, "eval"), exist_ok=True)
+        os.makedirs(os.path.join(run_dir, eval_dir), exist_ok=True)
         if eval_alphas is None:
             parts = [(None, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=r["alpha"],
                                                     rollout=rollout))]
@@ -383,16 +388,17 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
             parts = [(a, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=a, rollout=rollout))
                      for a in eval_alphas]
         merged = {k: np.concatenate([p[k] for _, p in parts], 0) for k in parts[0][1]}
-        evaluate.save_rollouts(os.path.join(run_dir, "eval", "rollouts.npz"), merged)
+        evaluate.save_rollouts(os.path.join(run_dir, eval_dir, "rollouts.npz"), merged)
         metrics = evaluate.metrics_from_rollouts(merged, trainer.env.room)
         if eval_alphas is not None:
             metrics["per_alpha"] = {f"{a:g}": evaluate.metrics_from_rollouts(p, trainer.env.room) for a, p in parts}
         metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], "alpha": r["alpha"],
                         "steps": int(trained_steps), "configured_steps": cfg.steps})
-        evaluate.write_json(os.path.join(run_dir, "eval", "metrics.json"), metrics)
+        metrics["actions"] = "sampled" if sample_actions else "mean"
+        evaluate.write_json(os.path.join(run_dir, eval_dir, "metrics.json"), metrics)
         titles = [(f"{cfg.method} alpha={a:g}" if a is not None else f"{cfg.method}") for a, _ in parts]
         box = [p["box_xy"] for _, p in parts] if "box_xy" in merged else None
-        plots.skills_figure(os.path.join(run_dir, "plots", "skills.png"),
+        plots.skills_figure(os.path.join(run_dir, "plots", skills_png),
                             [(t, p["agent_xy"], p["z"]) for t, (_, p) in zip(titles, parts)], trainer.env.room, box)
         logs = _read_jsonl(os.path.join(run_dir, "metrics.jsonl"))
         plots.curves_figure(os.path.join(run_dir, "plots", "curves.png"), logs)

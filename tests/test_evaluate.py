@@ -47,3 +47,24 @@ def test_corrupt_rollouts_file(tmp_path):
     p.write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="corrupt rollouts"):
         evaluate.load_rollouts(str(p))
+
+
+def test_sampled_action_rollouts_differ_from_mean_and_repeat():
+    """Mean-action rollouts ignore the key's action noise; sampled ones follow it, reproducibly."""
+    import jax
+
+    from hasd_jax import tqc, train
+    from hasd_jax.config import make_config
+
+    cfg = make_config("nav2d", "lsd", "quick", **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16)})
+    trainer = train.make_trainer(cfg)
+    actor = tqc.init_sac(trainer.sac_m, jax.random.PRNGKey(0), trainer.policy_obs_dim, trainer.act_dim, 0.0).actor
+    z = jax.random.normal(jax.random.PRNGKey(1), (8, cfg.skill.z_dim))
+    mean = evaluate.make_rollout(trainer)
+    sampled = evaluate.make_rollout(trainer, sample_actions=True)
+    k1, k2 = jax.random.PRNGKey(2), jax.random.PRNGKey(3)
+    roll = lambda f, k: evaluate.rollout_skills(trainer, actor, k, 8, z=z, rollout=f)["agent_xy"]  # noqa: E731
+    np.testing.assert_array_equal(roll(mean, k1), roll(mean, k2))  # nav2d resets deterministically
+    np.testing.assert_array_equal(roll(sampled, k1), roll(sampled, k1))
+    assert not np.allclose(roll(sampled, k1), roll(sampled, k2))
+    assert not np.allclose(roll(sampled, k1), roll(mean, k1))
