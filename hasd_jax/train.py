@@ -20,7 +20,7 @@ from flax import struct
 from envs_mjx import core as env_core
 from envs_mjx import teachers
 from hasd_jax import preference, replay, tqc
-from hasd_jax.config import TrainConfig
+from hasd_jax.config import ConfigError, TrainConfig
 from hasd_jax.methods import Method, get_method
 from hasd_jax.skills import cdp, diayn, lsd
 
@@ -375,8 +375,9 @@ class Trainer:
 
     @property
     def total_steps(self) -> int:
-        """Scan steps of a run: `steps / num_envs`, rounded up to whole episodes."""
-        return -(-self.cfg.scan_steps // self.horizon) * self.horizon
+        """Scan steps of a run (`steps / num_envs`). Chunks are whole episodes but for a last,
+        shorter one, which takes the general per-step path."""
+        return self.cfg.scan_steps
 
     @property
     def chunk_steps(self) -> int:
@@ -441,6 +442,10 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
             s = _episode_end(int(math.ceil((f.start + k * f.frequency) / E)), horizon)
             fb.append(max(s, fb[-1] + horizon) if fb else s)
         fb = tuple(fb)
+    if fb and fb[-1] >= cfg.scan_steps:
+        raise ConfigError(f"feedback schedule does not fit: sessions run at the end of an episode, and the last "
+                          f"one falls at env step {(fb[-1] + 1) * E} of a {cfg.steps}-step run (lower "
+                          "feedback.sessions/frequency/start or raise steps)")
     random_until = int(math.ceil(cfg.sac.learning_starts / E))
     # At least one complete episode in the buffer; rounded up to an episode boundary so whole
     # episodes either update at every step or at none.

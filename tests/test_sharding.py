@@ -21,11 +21,12 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
-        "sac.learning_starts": 300, "feedback.start": 320, "feedback.frequency": 80, "feedback.sessions": 2,
+        "sac.learning_starts": 300, "feedback.start": 400, "feedback.frequency": 80, "feedback.sessions": 1,
         "feedback.queries": 8, "feedback.max_epochs": 3, "feedback.segment": 10, "eval_skills": 8}
-# 4 envs: 120 scan steps in 2 chunks of 60; updates from scan step 75 (one 75-step episode), sessions at 80, 100.
-CFG = dict(steps=480, num_envs=4, chunk=240, buffer_size=4_000, seeds=2, alphas=(0.0, 0.5), **TINY)
-RTOL = 1e-3  # metric lines of the second chunk: 45 update steps apart from rounding
+# 4 envs: 150 scan steps in 2 chunks of one 75-step episode; updates from scan step 75, the session at
+# the end of episode 2 (scan step 149).
+CFG = dict(steps=600, num_envs=4, chunk=300, buffer_size=4_000, seeds=2, alphas=(0.0, 0.5), **TINY)
+RTOL = 1e-3  # metric lines of the second chunk: 75 update steps apart from rounding
 STATE_TOL = 1e-2  # every state leaf, |a - b| / (1 + |a|) (phi's biases drift most: large dual lambda)
 
 
@@ -154,14 +155,14 @@ def test_resumed_states_are_sharded_over_four_devices(summary):
 
 
 def test_sharded_sweep_equals_one_device_run_for_run(summary):
-    assert summary["lines"] == [2, 2, 2, 2]
+    assert summary["lines"] == [2, 2, 2, 2]  # one metrics line per chunk
     assert summary["first_chunk_bit_equal"]  # before any update: bit for bit
-    assert summary["second_chunk_close"]  # after 45 updates: float rounding only
+    assert summary["second_chunk_close"]  # after 75 updates: float rounding only
     assert summary["max_rel_diff"] < STATE_TOL
 
 
 def test_sharded_checkpoint_restores_sharded_and_resumes(summary):
-    assert summary["restored_step"] == 240 and summary["restored_sharded"]
+    assert summary["restored_step"] == 300 and summary["restored_sharded"]
     assert summary["record"]["devices"] == 4 and summary["record"]["padded_runs"] == 4
     assert summary["cross_resume_bit_equal_to_one_device"] and summary["cross_resume_lines_equal"]
     assert summary["record_after_one_device_resume"] is None
@@ -188,7 +189,7 @@ def test_two_processes_equal_one_process_on_four_devices(summary, tmp_path):
         env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
                    PYTHONPATH=ROOT, JAX_COORDINATOR_ADDRESS="localhost:12355", JAX_NUM_PROCESSES="2",
                    JAX_PROCESS_ID=str(i))
-        cmd = [sys.executable, "-m", "hasd_jax", "train", "--seeds", "2", "--alphas", "0,0.5", "--steps", "480",
+        cmd = [sys.executable, "-m", "hasd_jax", "train", "--seeds", "2", "--alphas", "0,0.5", "--steps", "600",
                "--num-envs", "4", "--devices", "-1", "--name", "mh", "--out", str(tmp_path), "--no-progress",
                "--set", *sets]
         procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
