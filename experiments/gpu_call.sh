@@ -4,7 +4,8 @@
 # back only small files (JSON, JSONL, CSV, PNG; no checkpoints, no rollouts) as $OUT/results.tgz.
 #
 #   STAGES="bench"                         make bench's full list -> $OUT/bench.json
-#   STAGES="train"  JOBS="env:method:preset:steps:seeds ..."  concurrent training processes
+#   STAGES="train"  JOBS="env:method:preset:steps:seeds[:alphas] ..."  training processes (concurrent;
+#                   SEQUENTIAL=1: one at a time, wall-clock per job in $OUT/timing.tsv)
 #   STAGES="exp"    EXPS="name:scale ..."  experiments (experiments.nav2d), concurrently
 set -uo pipefail
 OUT=${OUT:-out}; mkdir -p "$OUT"
@@ -21,16 +22,28 @@ for STAGE in ${STAGES:-bench}; do
     timeout ${BENCH_TIMEOUT:-300} python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
       ${BENCH_ARGS:-} --out "$OUT/bench.json" 2>&1 | grep -v -i warp ;;
   train)
-    N=$(echo ${JOBS} | wc -w); FRAC=$(python -c "print(round(0.9/$N, 3))")
+    # JOBS="env:method:preset:steps:seeds[:alphas]" (alphas comma separated); TRAIN_ARGS go to every job.
+    # SEQUENTIAL=1 runs the jobs one after another (for timings: nothing else on the GPU) and records
+    # each job's wall-clock (train + eval) in $OUT/timing.tsv.
+    N=$(echo ${JOBS} | wc -w); [ -n "${SEQUENTIAL:-}" ] && N=1; FRAC=$(python -c "print(round(0.9/$N, 3))")
     for J in ${JOBS}; do
-      IFS=: read -r E M P S SEEDS <<< "$J"
-      XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 40 )) python -m hasd_jax train --env $E --method $M \
-        --preset $P --steps $S --seeds ${SEEDS:-1} --out "$OUT/runs" --name $P --no-progress \
-        > "$OUT/train_${E}_${M}_${P}.log" 2>&1 &
+      IFS=: read -r E M P S SEEDS ALPHAS <<< "$J"
+      LOG="$OUT/train_${E}_${M}_${P}.log"
+      if [ -n "${SEQUENTIAL:-}" ]; then
+        T0=$(date +%s.%N)
+        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 40 )) python -m hasd_jax train --env $E --method $M \
+          --preset $P --steps $S --seeds ${SEEDS:-1} ${ALPHAS:+--alphas $ALPHAS} --out "$OUT/runs" --name $P --no-progress \
+          ${TRAIN_ARGS:-} > "$LOG" 2>&1
+        echo -e "$E\t$M\t$P\t$S\t${SEEDS:-1}\t${ALPHAS:-}\t$(python -c "import time; print(round(time.time() - $T0, 1))")" >> "$OUT/timing.tsv"
+      else
+        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - ${EVAL_RESERVE:-40} )) python -m hasd_jax train --env $E \
+          --method $M --preset $P --steps $S --seeds ${SEEDS:-1} ${ALPHAS:+--alphas $ALPHAS} --out "$OUT/runs" --name $P \
+          --no-progress ${TRAIN_ARGS:-} > "$LOG" 2>&1 &
+      fi
     done
     wait
     for J in ${JOBS}; do  # a run cut by its timeout is evaluated from its last checkpoint
-      IFS=: read -r E M P S SEEDS <<< "$J"
+      IFS=: read -r E M P S SEEDS ALPHAS <<< "$J"
       G="$OUT/runs/$E/$M/$P"
       ls "$G"/*/eval/metrics.json >/dev/null 2>&1 || timeout $(( $(left) - 5 )) python -m hasd_jax eval --run "$G" \
         >> "$OUT/train_${E}_${M}_${P}.log" 2>&1
@@ -47,7 +60,7 @@ for STAGE in ${STAGES:-bench}; do
     tail -n 3 "$OUT"/exp_*.log ;;
   esac
 done
-(cd "$OUT" && find runs -name '*.json' -o -name '*.jsonl' -o -name '*.png' -o -name '*.csv' -o -name '*.txt' 2>/dev/null \
+(cd "$OUT" && find runs -name '*.json' -o -name '*.jsonl' -o -name '*.png' -o -name '*.csv' -o -name '*.txt' -o -name '*.tsv' 2>/dev/null \
   | grep -v checkpoints | tar czf results.tgz -T - 2>/dev/null)
 rm -rf "$OUT/runs"
 ls -la "$OUT"

@@ -132,19 +132,25 @@ def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
     plots.skills_figure(path, panels, room)
 
 
-def experiment(name: str, scale: str, seeds: int, results: str, runs: str) -> list[dict]:
+def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps: int | None = None) -> list[dict]:
+    """Run one experiment; `steps` shortens the preset's runs (fast / paper scale on a GPU budget)."""
     out = os.path.join(runs, "experiments", scale)  # shared by all experiments of a scale
     rows: list[dict] = []
+    if steps is not None and scale == "smoke":
+        raise ValueError("--steps applies to the quick, fast and paper scales (smoke has its own)")
+
+    def cfg_for(env: str, method: str, **overrides: Any):
+        return _cfg(scale, env, method, seeds, **({"steps": steps} if steps else {}), **overrides)
     if name == "nav2d_skill_sets":
         for m in ALL_METHODS:
-            rows += train_eval(out, m, _cfg(scale, "nav2d", m, seeds))
+            rows += train_eval(out, m, cfg_for("nav2d", m))
         first = [next(r for r in rows if r["method"] == m) for m in ALL_METHODS]
         skills_panels(os.path.join(results, "figure.png"), first, "method")
     elif name == "nav2d_alpha":
-        rows += train_eval(out, "ahasd", _cfg(scale, "nav2d", "ahasd", seeds))
+        rows += train_eval(out, "ahasd", cfg_for("nav2d", "ahasd"))
         skills_panels(os.path.join(results, "figure.png"), [r for r in rows if r["seed"] == rows[0]["seed"]], "alpha")
     elif name == "nav2d_alpha_generalisation":
-        cfg = _cfg(scale, "nav2d", "ahasd", seeds)
+        cfg = cfg_for("nav2d", "ahasd")
         rows += train_eval(out, "ahasd", cfg, alphas=(0.0, 0.1, 0.2, 0.5, 1.0, 0.4, 0.7, 0.8, -1.0, 1.5, 2.0))
         for r in rows:
             r["kind"] = ("seen" if r["alpha"] in cfg.alpha_set else
@@ -153,8 +159,8 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str) -> li
         skills_panels(os.path.join(results, "figure.png"), picks, "alpha")
     elif name == "nav2d_pareto":
         for m in ALL_METHODS:
-            rows += train_eval(out, m, _cfg(scale, "nav2d", m, seeds))
-        rows += train_eval(out, "ahasd", _cfg(scale, "nav2d", "ahasd", seeds))
+            rows += train_eval(out, m, cfg_for("nav2d", m))
+        rows += train_eval(out, "ahasd", cfg_for("nav2d", "ahasd"))
         for r in rows:
             r["label"] = r["method"] if r["method"] != "ahasd" else f"a-HaSD {r['alpha']:g}"
         hv = pareto_figure(os.path.join(results, "figure.png"), rows, title="Nav2D Pareto front")
@@ -168,7 +174,7 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str) -> li
             settings = [("hasd", b, s) for s in ("uniform", "disagreement", "entropy") for b in budgets]
         hv_rows = []
         for m, b, sel in settings:
-            cfg = _cfg(scale, "nav2d", m, seeds, **{**_budget_overrides(scale, b), "feedback.selection": sel})
+            cfg = cfg_for("nav2d", m, **{**_budget_overrides(scale, b), "feedback.selection": sel})
             got = train_eval(out, f"{m}_{sel}_b{b}", cfg)
             for r in got:
                 r.update(budget=b, selection=sel, label=f"{m} {sel} {b}")
@@ -181,7 +187,7 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str) -> li
         write_csv(os.path.join(results, "hypervolume.csv"), hv_rows)
     elif name == "nav2d_conflicting":
         for env in ("nav2d_north_east", "nav2d_stack3"):
-            rows += [dict(r, preference=env) for r in train_eval(out, env, _cfg(scale, env, "ahasd", seeds),
+            rows += [dict(r, preference=env) for r in train_eval(out, env, cfg_for(env, "ahasd"),
                                                                   alphas=(0.0, 0.2, 0.5))]
         skills_panels(os.path.join(results, "figure.png"), [r for r in rows if r["seed"] == rows[0]["seed"]], "alpha")
     else:
@@ -207,13 +213,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")
     p.add_argument("--results", default=None, help="default: results/<name>/<scale>")
     p.add_argument("--runs", default="runs")
+    p.add_argument("--steps", type=int, default=None,
+                   help="env steps per run instead of the preset's (results default to results/<name>/<scale>_<k>k)")
     a = p.parse_args(argv)
+    if a.steps is not None and (a.steps <= 0 or a.scale == "smoke"):
+        p.error("--steps must be positive and applies to the quick, fast and paper scales")
     seeds = a.seeds or {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}[a.scale]
-    results = a.results or os.path.join("results", a.name, a.scale)
+    tag = a.scale if a.steps is None else f"{a.scale}_{a.steps // 1000}k"
+    results = a.results or os.path.join("results", a.name, tag)
     os.makedirs(results, exist_ok=True)
     with open(os.path.join(results, "command.txt"), "w") as f:
         f.write("python -m experiments.nav2d " + " ".join(argv if argv is not None else sys.argv[1:]) + "\n")
-    experiment(a.name, a.scale, seeds, results, a.runs)
+    experiment(a.name, a.scale, seeds, results, a.runs, steps=a.steps)
     print(f"wrote {results}")
     return 0
 
