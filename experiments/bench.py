@@ -116,22 +116,32 @@ def bench_row(env: str, method: str, runs: int, steps: int, preset: str, ceiling
     return res
 
 
+ROW_KINDS = ("paper", "per-step", "fast", "rooms-paper", "rooms-256", "rooms-fast")
+
+
 def main(runs: list[int] = (1, 5, 25, 125), steps: int = 1500, out: str | None = None, method: str = "hasd",
-         rooms: bool = True, fast: bool = True, per_step: bool = True) -> list[dict]:
-    """Every row in one process; the JSON is rewritten after each row, so a cut run keeps its rows."""
+         rooms: bool = True, fast: bool = True, per_step: bool = True, only: tuple[str, ...] = ()) -> list[dict]:
+    """Every row in one process; the JSON is rewritten after each row, so a cut run keeps its rows.
+
+    `only` keeps the rows of those kinds (ROW_KINDS), in the usual order: a short GPU call can time
+    the rows it needs first."""
     rows, ceilings = [], {}
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}", flush=True)
-    plan = [("nav2d", r, steps, "paper", {}) for r in runs]
+    plan = [("paper", "nav2d", r, steps, "paper", {}) for r in runs]
     if per_step:
-        plan.append(("nav2d", 1, steps, "paper", {"per_step_path": True}))
+        plan.append(("per-step", "nav2d", 1, steps, "paper", {"per_step_path": True}))
     if fast:
-        plan.append(("nav2d", 1, max(150, steps // 8), "fast", {}))
+        plan.append(("fast", "nav2d", 1, max(150, steps // 8), "fast", {}))
     if rooms:
         room_steps = max(200, steps // 5)
-        plan += [("hazard_room_point", 1, room_steps, "paper", {}),
-                 ("hazard_room_point", 1, room_steps, "paper", {"num_envs": 256}),
-                 ("hazard_room_point", 1, room_steps, "fast", {})]
-    for env, r, n, preset, kw in plan:
+        plan += [("rooms-paper", "hazard_room_point", 1, room_steps, "paper", {}),
+                 ("rooms-256", "hazard_room_point", 1, room_steps, "paper", {"num_envs": 256}),
+                 ("rooms-fast", "hazard_room_point", 1, room_steps, "fast", {})]
+    unknown = set(only) - set(ROW_KINDS)
+    if unknown:
+        raise SystemExit(f"bench: unknown row kind {sorted(unknown)[0]!r}; choose from {', '.join(ROW_KINDS)}")
+    plan = [p for p in plan if not only or p[0] in only]
+    for _, env, r, n, preset, kw in plan:
         rows.append(bench_row(env, method, r, n, preset, ceilings, **kw))
         if out:
             os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
@@ -150,6 +160,7 @@ if __name__ == "__main__":
     p.add_argument("--no-rooms", action="store_true")
     p.add_argument("--no-fast", action="store_true")
     p.add_argument("--no-per-step", action="store_true")
+    p.add_argument("--only", default="", help=f"comma-separated row kinds to keep: {', '.join(ROW_KINDS)}")
     a = p.parse_args()
     main([int(x) for x in a.runs.split(",")], a.steps, a.out, a.method, not a.no_rooms, not a.no_fast,
-         not a.no_per_step)
+         not a.no_per_step, tuple(k for k in a.only.split(",") if k))
