@@ -86,7 +86,8 @@ def train_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
 
 def _scalars(m: dict) -> dict:
     keys = ("coverage", "coverage_norm", "alignment", "alignment_norm", "hazard_rate", "skills_in_hazard")
-    return {k: m[k] for k in keys}
+    extra = ("agent_coverage",)  # Push-Room: `coverage` is the box's, this the agent's
+    return {**{k: m[k] for k in keys}, **{k: m[k] for k in extra if k in m}}
 
 
 def write_csv(path: str, rows: list[dict]) -> None:
@@ -206,6 +207,10 @@ def main(argv: list[str] | None = None) -> int:
         from experiments import downstream
 
         return downstream.main(argv, prog="experiments.nav2d")
+    from experiments import rooms
+
+    if argv[:1] and argv[0] in rooms.EXPERIMENTS:  # the MJX rooms' experiments (experiments/rooms.py)
+        return rooms.main(argv)
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=EXPERIMENTS + ("nav2d_downstream",))
     p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"),

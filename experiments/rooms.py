@@ -1,0 +1,182 @@
+"""The paper's Safety-Gymnasium experiments: `python -m experiments.rooms NAME --scale smoke|quick|fast|paper`.
+
+- `hazard_room_pareto`: per robot, LSD, HaSD and alpha-HaSD (one point per alpha), and SMERL+PbRL on
+  Point only (as the paper, "to minimise experimental workload"), as points (alignment_norm,
+  coverage_norm) with the approximate front and its hypervolume per robot.
+- `push_room_box_coverage`: LSD vs HaSD per robot, the box's coverage (0.1 x 0.1 bins the box
+  visits in 1000 skills), mean and spread over seeds.
+
+LSD is the alpha = 0 run of the HaSD group: r = 0 * r_psi + r_DSD is LSD's reward exactly (the
+unused reward model only draws other random numbers), so LSD and HaSD train as one vmapped program,
+which on a GPU costs about one run's time. Rows say `method=lsd` for it.
+
+Each writes results/<name>/<scale>/: metrics.csv (one row per run and alpha), hypervolume.csv
+(hazard_room_pareto) or box_coverage.csv (push_room_box_coverage), figure.png and command.txt.
+Run groups live under <runs>/experiments/<scale>/ and are reused, as in experiments.nav2d.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Any
+
+import numpy as np
+
+from envs_mjx.rooms.room import ROBOTS
+from experiments.nav2d import train_eval, write_csv
+from hasd_jax import evaluate, plots
+from hasd_jax.config import make_config
+
+EXPERIMENTS = ("hazard_room_pareto", "push_room_box_coverage")
+HASD_ALPHA = 0.2  # HaSD's fixed alpha (the paper's Nav2D value; it states none for the rooms)
+# CPU-sized runs for the tests: a few thousand env steps, tiny nets, two feedback sessions.
+SMOKE = {"steps": 3200, "num_envs": 4, "chunk": 1600, "eval_skills": 8, "buffer_size": 20_000,
+         "sac.learning_starts": 800, "feedback.start": 1600, "feedback.frequency": 800, "feedback.sessions": 2,
+         "feedback.queries": 8, "sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden": (32, 32)}
+# Push-Room's episodes are 400 steps (1600 env steps at 4 envs) and sessions fall on episode ends.
+SMOKE_PUSH = {"steps": 4800, "feedback.frequency": 1600}
+
+
+def room_config(scale: str, env: str, method: str, seeds: int, steps: int | None = None, **overrides: Any):
+    """The scale's preset for one room x robot (smoke: the quick preset shrunk to SMOKE)."""
+    if scale == "smoke":
+        smoke = {**SMOKE, **SMOKE_PUSH} if env.startswith("push_room") else SMOKE
+        return make_config(env, method, "quick", seeds=seeds, **{**smoke, **overrides})
+    return make_config(env, method, scale, seeds=seeds, **({"steps": steps} if steps else {}), **overrides)
+
+
+def _label_lsd(rows: list[dict]) -> list[dict]:
+    """The HaSD group's alpha = 0 run is LSD (same reward); label it so."""
+    for r in rows:
+        if r["method"] == "hasd" and r["alpha"] == 0.0:
+            r["method"] = "lsd"
+    return rows
+
+
+def lsd_and_hasd(out: str, env: str, scale: str, seeds: int, steps: int | None) -> list[dict]:
+    cfg = room_config(scale, env, "hasd", seeds, steps, alphas=(0.0, HASD_ALPHA))
+    return _label_lsd(train_eval(out, "lsd_hasd", cfg))
+
+
+def hazard_room_pareto(out: str, robots: tuple[str, ...], scale: str, seeds: int, steps: int | None):
+    rows, hv_rows = [], []
+    for robot in robots:
+        env = f"hazard_room_{robot}"
+        got = lsd_and_hasd(out, env, scale, seeds, steps)
+        got += train_eval(out, "ahasd", room_config(scale, env, "ahasd", seeds, steps))
+        if robot == "point":
+            got += train_eval(out, "smerl_pbrl", room_config(scale, env, "smerl_pbrl", seeds, steps))
+        for r in got:
+            r["robot"] = robot
+            r["label"] = r["method"] if r["method"] != "ahasd" else f"a-HaSD {r['alpha']:g}"
+        rows += got
+        for seed in sorted({r["seed"] for r in got}):
+            pts = [(r["alignment_norm"], r["coverage_norm"]) for r in got if r["seed"] == seed]
+            hv_rows.append({"robot": robot, "seed": seed, "hypervolume": evaluate.hypervolume_2d(pts)})
+    return rows, hv_rows
+
+
+def push_room_box_coverage(out: str, robots: tuple[str, ...], scale: str, seeds: int, steps: int | None):
+    rows, summary = [], []
+    for robot in robots:
+        got = lsd_and_hasd(out, f"push_room_{robot}", scale, seeds, steps)
+        for r in got:
+            r["robot"] = robot
+        rows += got
+        for m in ("lsd", "hasd"):
+            cov = np.array([r["coverage"] for r in got if r["method"] == m], float)
+            summary.append({"robot": robot, "method": m, "seeds": len(cov), "box_coverage_mean": cov.mean(),
+                            "box_coverage_min": cov.min(), "box_coverage_max": cov.max()})
+    return rows, summary
+
+
+def pareto_panels(path: str, rows: list[dict], hv_rows: list[dict]) -> None:
+    """One Pareto panel per robot: every run's point, the front over all of them, mean hypervolume."""
+    import matplotlib.pyplot as plt
+
+    robots = list(dict.fromkeys(r["robot"] for r in rows))
+    fig, axes = plt.subplots(1, len(robots), figsize=(4 * len(robots), 3.6), squeeze=False)
+    for ax, robot in zip(axes[0], robots):
+        rr = [r for r in rows if r["robot"] == robot]
+        for lab in dict.fromkeys(r["label"] for r in rr):
+            pts = [(r["alignment_norm"], r["coverage_norm"]) for r in rr if r["label"] == lab]
+            ax.scatter(*zip(*pts), label=str(lab), s=22)
+        front = evaluate.pareto_front([(r["alignment_norm"], r["coverage_norm"]) for r in rr])
+        ax.plot(front[:, 0], front[:, 1], "k--", lw=1)
+        hv = np.mean([h["hypervolume"] for h in hv_rows if h["robot"] == robot])
+        ax.set_title(f"Hazard-Room {robot} (HV {hv:.3f} per seed)", fontsize=9)
+        ax.set_xlabel("alignment (normalised)")
+        ax.set_ylabel("coverage (normalised)")
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    plots._save(fig, path)
+
+
+def box_coverage_bars(path: str, summary: list[dict]) -> None:
+    import matplotlib.pyplot as plt
+
+    robots = list(dict.fromkeys(s["robot"] for s in summary))
+    fig, ax = plt.subplots(figsize=(1.6 * len(robots) + 2, 3.4))
+    x = np.arange(len(robots))
+    for i, m in enumerate(("lsd", "hasd")):
+        s = [next(v for v in summary if v["robot"] == rb and v["method"] == m) for rb in robots]
+        mean = np.array([v["box_coverage_mean"] for v in s])
+        err = np.array([[v["box_coverage_mean"] - v["box_coverage_min"] for v in s],
+                        [v["box_coverage_max"] - v["box_coverage_mean"] for v in s]])
+        ax.bar(x + (i - 0.5) * 0.38, mean, 0.38, yerr=err, capsize=3, label=m.upper() if m == "lsd" else "HaSD")
+    ax.set_xticks(x, robots)
+    ax.set_ylabel("box coverage (0.1 x 0.1 bins)")
+    ax.set_title("Push-Room: box coverage of the skill set (min-max over seeds)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    plots._save(fig, path)
+
+
+def experiment(name: str, scale: str, seeds: int, results: str, runs: str, robots: tuple[str, ...],
+               steps: int | None = None) -> list[dict]:
+    out = os.path.join(runs, "experiments", scale)
+    if name == "hazard_room_pareto":
+        rows, hv_rows = hazard_room_pareto(out, robots, scale, seeds, steps)
+        pareto_panels(os.path.join(results, "figure.png"), rows, hv_rows)
+        write_csv(os.path.join(results, "hypervolume.csv"), hv_rows)
+    elif name == "push_room_box_coverage":
+        rows, summary = push_room_box_coverage(out, robots, scale, seeds, steps)
+        box_coverage_bars(os.path.join(results, "figure.png"), summary)
+        write_csv(os.path.join(results, "box_coverage.csv"), summary)
+    else:
+        raise ValueError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
+    write_csv(os.path.join(results, "metrics.csv"), rows)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", choices=EXPERIMENTS)
+    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"))
+    p.add_argument("--robots", default=None, help=f"comma-separated, default: all ({','.join(ROBOTS)}); smoke: point")
+    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")
+    p.add_argument("--steps", type=int, default=None, help="env steps per run instead of the preset's")
+    p.add_argument("--results", default=None, help="default: results/<name>/<scale>[_<k>k]")
+    p.add_argument("--runs", default="runs")
+    a = p.parse_args(argv)
+    robots = tuple(a.robots.split(",")) if a.robots else (("point",) if a.scale == "smoke" else ROBOTS)
+    bad = [r for r in robots if r not in ROBOTS]
+    if bad:
+        p.error(f"unknown robot {bad[0]!r}; choose from {', '.join(ROBOTS)}")
+    if a.steps is not None and (a.steps <= 0 or a.scale == "smoke"):
+        p.error("--steps must be positive and applies to the quick, fast and paper scales")
+    seeds = a.seeds or {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}[a.scale]
+    tag = a.scale if a.steps is None else f"{a.scale}_{a.steps // 1000}k"
+    results = a.results or os.path.join("results", a.name, tag)
+    os.makedirs(results, exist_ok=True)
+    with open(os.path.join(results, "command.txt"), "w") as f:
+        f.write("python -m experiments.rooms " + " ".join(argv) + "\n")
+    experiment(a.name, a.scale, seeds, results, a.runs, robots, a.steps)
+    print(f"wrote {results}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
