@@ -201,6 +201,20 @@ EXPERIMENTS = ("nav2d_skill_sets", "nav2d_alpha", "nav2d_pareto", "nav2d_budget"
                "nav2d_alpha_generalisation", "nav2d_query_selection")
 
 
+def prepare_results(p: argparse.ArgumentParser, a: argparse.Namespace, prog: str, argv: list[str]) -> tuple[int, str]:
+    """Shared by the experiment entry points: check --steps, resolve seeds and the results folder
+    (results/<name>/<scale>[_<k>k]), and record the exact command there. Returns (seeds, results)."""
+    if a.steps is not None and (a.steps <= 0 or a.scale == "smoke"):
+        p.error("--steps must be positive and applies to the quick, fast and paper scales")
+    seeds = a.seeds or {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}[a.scale]
+    tag = a.scale if a.steps is None else f"{a.scale}_{a.steps // 1000}k"
+    results = a.results or os.path.join("results", a.name, tag)
+    os.makedirs(results, exist_ok=True)
+    with open(os.path.join(results, "command.txt"), "w") as f:
+        f.write(f"python -m {prog} " + " ".join(argv) + "\n")
+    return seeds, results
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["nav2d_downstream"]:  # the downstream table has its own entry (experiments/downstream.py)
@@ -221,14 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=None,
                    help="env steps per run instead of the preset's (results default to results/<name>/<scale>_<k>k)")
     a = p.parse_args(argv)
-    if a.steps is not None and (a.steps <= 0 or a.scale == "smoke"):
-        p.error("--steps must be positive and applies to the quick, fast and paper scales")
-    seeds = a.seeds or {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}[a.scale]
-    tag = a.scale if a.steps is None else f"{a.scale}_{a.steps // 1000}k"
-    results = a.results or os.path.join("results", a.name, tag)
-    os.makedirs(results, exist_ok=True)
-    with open(os.path.join(results, "command.txt"), "w") as f:
-        f.write("python -m experiments.nav2d " + " ".join(argv if argv is not None else sys.argv[1:]) + "\n")
+    seeds, results = prepare_results(p, a, "experiments.nav2d", argv)
     experiment(a.name, a.scale, seeds, results, a.runs, steps=a.steps)
     print(f"wrote {results}")
     return 0

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from envs_mjx.rooms.room import ROBOTS
-from experiments.nav2d import train_eval, write_csv
+from experiments.nav2d import prepare_results, train_eval, write_csv
 from hasd_jax import evaluate, plots
 from hasd_jax.config import make_config
 
@@ -165,14 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     bad = [r for r in robots if r not in ROBOTS]
     if bad:
         p.error(f"unknown robot {bad[0]!r}; choose from {', '.join(ROBOTS)}")
-    if a.steps is not None and (a.steps <= 0 or a.scale == "smoke"):
-        p.error("--steps must be positive and applies to the quick, fast and paper scales")
-    seeds = a.seeds or {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}[a.scale]
-    tag = a.scale if a.steps is None else f"{a.scale}_{a.steps // 1000}k"
-    results = a.results or os.path.join("results", a.name, tag)
-    os.makedirs(results, exist_ok=True)
-    with open(os.path.join(results, "command.txt"), "w") as f:
-        f.write("python -m experiments.rooms " + " ".join(argv) + "\n")
+    seeds, results = prepare_results(p, a, "experiments.rooms", argv)
     experiment(a.name, a.scale, seeds, results, a.runs, robots, a.steps)
     print(f"wrote {results}")
     return 0
