@@ -1,8 +1,17 @@
 import os
+import tempfile
 import warnings
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Many tests compile the same programs (the smoke experiments share configs; every Nav2D group has the
+# same evaluation rollout): XLA's persistent cache lets the second compile load the first one's
+# executable. Keyed by program, flags and versions, so it never changes a result; subprocesses
+# (the SIGKILL resume test) inherit it through these variables.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
+                      os.path.join(tempfile.gettempdir(), f"hasd-jax-test-xla-cache-{os.getuid()}"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 warnings.filterwarnings("ignore")
 
 

@@ -1,5 +1,8 @@
-"""End-to-end `quick` preset (the default `make train`): LSD covers far more than a random policy and
-HaSD enters hazards less than LSD. Also checks the run directory that `make train` writes."""
+"""End-to-end `quick` preset (`make train ALPHAS=0,0.2`): LSD covers far more than a random policy and
+HaSD enters hazards less than LSD. Also checks the run directory that `make train` writes.
+
+LSD is the alpha = 0 run of the HaSD group: its reward is LSD's exactly, and one vmapped group of the
+two costs a CPU less than two groups (one compile)."""
 import json
 import os
 
@@ -26,17 +29,12 @@ def random_policy_coverage(num: int) -> int:
     return evaluate.coverage_bins(np.asarray(xy), env.room)
 
 
-def _train(tmp_path, method):
-    cfg = make_config("nav2d", method, "quick")
-    group = runner.create_group(cfg, str(tmp_path), "e2e")
-    trainer, states = runner.train_group(group, progress=False)
-    return group, runner.evaluate_group(group, trainer, states)
-
-
 def test_quick_lsd_and_hasd(tmp_path):
-    lsd_group, lsd = _train(tmp_path, "lsd")
-    hasd_group, hasd = _train(tmp_path, "hasd")
-    lsd_m, hasd_m = lsd["s0"], hasd["s0_a0.2"]
+    cfg = make_config("nav2d", "hasd", "quick", alphas=(0.0, 0.2))
+    hasd_group = runner.create_group(cfg, str(tmp_path), "e2e")
+    trainer, states = runner.train_group(hasd_group, progress=False)
+    res = runner.evaluate_group(hasd_group, trainer, states)
+    lsd_m, hasd_m = res["s0_a0"], res["s0_a0.2"]
     rand = random_policy_coverage(lsd_m["num_skills"])
     print(json.dumps({"random": rand, "lsd": lsd_m, "hasd": hasd_m}))
     assert lsd_m["coverage"] > 3 * rand

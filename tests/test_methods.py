@@ -38,7 +38,7 @@ def test_diayn_reward_is_log_ratio():
     assert losses[-1] < 0.1 * losses[0]
 
 
-@pytest.mark.parametrize("method", ["diayn", "smerl", "smerl_pbrl", "cdp"])
+@pytest.mark.parametrize("method", ["diayn", "smerl", "smerl_pbrl"])  # CDP: tests/test_cdp.py
 def test_baselines_train_in_the_same_loop(method):
     cfg = make_config("nav2d", method, "quick", steps=1600, num_envs=4, chunk=1600, buffer_size=20_000,
                       **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16),
