@@ -14,6 +14,7 @@ export PYTHONPATH=$PWD PYTHONUNBUFFERED=1 PYTHONWARNINGS=ignore
 nvidia-smi -L
 python -c "import jax, flax, optax, orbax.checkpoint, brax, mujoco; print('jax', jax.__version__, jax.devices())" 2>&1 | grep -v -i warp
 START=$(date +%s)
+RUNS=${RUNS:-$OUT/runs}; mkdir -p "$RUNS"
 left() { echo $(( ${BUDGET:-560} - ($(date +%s) - START) )); }
 
 for STAGE in ${STAGES:-bench}; do
@@ -25,42 +26,49 @@ for STAGE in ${STAGES:-bench}; do
     # JOBS="env:method:preset:steps:seeds[:alphas]" (alphas comma separated); TRAIN_ARGS go to every job.
     # SEQUENTIAL=1 runs the jobs one after another (for timings: nothing else on the GPU) and records
     # each job's wall-clock (train + eval) in $OUT/timing.tsv.
+    # A group that already has checkpoints under $RUNS is resumed (RUNS=runs/gpu, an ignored folder
+    # that a warm machine keeps between calls, so chained calls continue one long run).
     N=$(echo ${JOBS} | wc -w); [ -n "${SEQUENTIAL:-}" ] && N=1; FRAC=$(python -c "print(round(0.9/$N, 3))")
+    job() {  # the train command of one job: fresh, or --resume of its group
+      IFS=: read -r E M P S SEEDS ALPHAS <<< "$1"
+      if [ -d "$RUNS/$E/$M/$P/checkpoints" ]; then echo "--resume $RUNS/$E/$M/$P --no-progress"
+      else echo "--env $E --method $M --preset $P --steps $S --seeds ${SEEDS:-1} ${ALPHAS:+--alphas $ALPHAS}" \
+        "--out $RUNS --name $P --no-progress ${TRAIN_ARGS:-}"; fi
+    }
+    declare -A CODE
     for J in ${JOBS}; do
       IFS=: read -r E M P S SEEDS ALPHAS <<< "$J"
       LOG="$OUT/train_${E}_${M}_${P}.log"
       if [ -n "${SEQUENTIAL:-}" ]; then
         T0=$(date +%s.%N)
-        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 40 )) python -m hasd_jax train --env $E --method $M \
-          --preset $P --steps $S --seeds ${SEEDS:-1} ${ALPHAS:+--alphas $ALPHAS} --out "$OUT/runs" --name $P --no-progress \
-          ${TRAIN_ARGS:-} > "$LOG" 2>&1
+        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 40 )) python -m hasd_jax train $(job "$J") >> "$LOG" 2>&1
+        CODE[$J]=$?
         echo -e "$E\t$M\t$P\t$S\t${SEEDS:-1}\t${ALPHAS:-}\t$(python -c "import time; print(round(time.time() - $T0, 1))")" >> "$OUT/timing.tsv"
       else
-        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - ${EVAL_RESERVE:-40} )) python -m hasd_jax train --env $E \
-          --method $M --preset $P --steps $S --seeds ${SEEDS:-1} ${ALPHAS:+--alphas $ALPHAS} --out "$OUT/runs" --name $P \
-          --no-progress ${TRAIN_ARGS:-} > "$LOG" 2>&1 &
+        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - ${EVAL_RESERVE:-40} )) python -m hasd_jax train \
+          $(job "$J") >> "$LOG" 2>&1 &
+        CODE[$J]=pid:$!
       fi
     done
-    wait
+    for J in ${JOBS}; do [[ ${CODE[$J]} == pid:* ]] && { wait ${CODE[$J]#pid:}; CODE[$J]=$?; }; done
     for J in ${JOBS}; do  # a run cut by its timeout is evaluated from its last checkpoint
       IFS=: read -r E M P S SEEDS ALPHAS <<< "$J"
-      G="$OUT/runs/$E/$M/$P"
-      ls "$G"/*/eval/metrics.json >/dev/null 2>&1 || timeout $(( $(left) - 5 )) python -m hasd_jax eval --run "$G" \
-        >> "$OUT/train_${E}_${M}_${P}.log" 2>&1
-      tail -n 4 "$OUT/train_${E}_${M}_${P}.log"
+      LOG="$OUT/train_${E}_${M}_${P}.log"
+      [ "${CODE[$J]}" = 0 ] || timeout $(( $(left) - 5 )) python -m hasd_jax eval --run "$RUNS/$E/$M/$P" >> "$LOG" 2>&1
+      tail -n 4 "$LOG"
     done ;;
   exp)
     N=$(echo ${EXPS} | wc -w); FRAC=$(python -c "print(round(0.9/$N, 3))")
     for X in ${EXPS}; do
       IFS=: read -r NAME SCALE SEEDS <<< "$X"
       XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 10 )) python -m experiments.nav2d $NAME --scale $SCALE \
-        ${SEEDS:+--seeds $SEEDS} --runs "$OUT/runs" --results "$OUT/runs/results/$NAME" > "$OUT/exp_$NAME.log" 2>&1 &
+        ${SEEDS:+--seeds $SEEDS} --runs "$RUNS" --results "$RUNS/results/$NAME" > "$OUT/exp_$NAME.log" 2>&1 &
     done
     wait
     tail -n 3 "$OUT"/exp_*.log ;;
   esac
 done
-(cd "$OUT" && find runs -name '*.json' -o -name '*.jsonl' -o -name '*.png' -o -name '*.csv' -o -name '*.txt' -o -name '*.tsv' 2>/dev/null \
-  | grep -v checkpoints | tar czf results.tgz -T - 2>/dev/null)
-rm -rf "$OUT/runs"
+(cd "$RUNS" && find . -name '*.json' -o -name '*.jsonl' -o -name '*.png' -o -name '*.csv' -o -name '*.txt' 2>/dev/null \
+  | grep -v checkpoints | tar czf "$OUT/results.tgz" -T - 2>/dev/null)
+rm -rf "$OUT/runs"  # checkpoints never come back; RUNS outside $OUT stays for the next call
 ls -la "$OUT"
