@@ -59,12 +59,12 @@ def _skill_metrics(group: str, runs: list[dict]) -> dict:
 def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None, reuse: bool,
                skill_steps: int | None = None) -> tuple[ds.SkillSet, dict]:
     """A method's frozen skills: from `given` (a run group), a finished group of ours, or trained now."""
-    from experiments.nav2d import _cfg
+    from experiments.nav2d import scale_config
 
     if given is not None:
         sk = ds.skills_from_group(given, name=method)
         return sk, {"skill_group": given, **_skill_metrics(given, runner.load_group(given)[1])}
-    cfg = _cfg(scale, SKILL_ENV, method, seeds)
+    cfg = scale_config(scale, SKILL_ENV, method, seeds)
     if skill_steps:
         cfg = dataclasses.replace(cfg, steps=skill_steps)
         validate(cfg)

@@ -35,11 +35,17 @@ SELECTION_BUDGETS = (40, 160, 640)
 SMOKE_BUDGETS = (40, 160)  # the smoke scale (CI) runs two budgets of each grid
 
 
-def _cfg(scale: str, env: str, method: str, seeds: int, **overrides: Any):
+def scale_config(scale: str, env: str, method: str, seeds: int, steps: int | None = None,
+                 smoke: dict[str, Any] | None = None, **overrides: Any):
+    """An experiment's config at a scale: `smoke` is the quick preset shrunk to `smoke` (default: the
+    Nav2D smoke values), the other scales are their presets, with `steps` in place of the preset's."""
     if scale == "smoke":
-        smoke = {**SMOKE, **CDP_SMOKE} if method == "cdp" else SMOKE
-        return make_config(env, method, "quick", steps=SMOKE_STEPS, num_envs=8, seeds=seeds, **{**smoke, **overrides})
-    return make_config(env, method, scale, seeds=seeds, **overrides)
+        if steps is not None:
+            raise ValueError("--steps applies to the quick, fast and paper scales (smoke has its own)")
+        if smoke is None:
+            smoke = {"steps": SMOKE_STEPS, "num_envs": 8, **SMOKE, **(CDP_SMOKE if method == "cdp" else {})}
+        return make_config(env, method, "quick", seeds=seeds, **{**smoke, **overrides})
+    return make_config(env, method, scale, seeds=seeds, **({"steps": steps} if steps else {}), **overrides)
 
 
 def _budget_overrides(scale: str, budget: int) -> dict:
@@ -137,11 +143,10 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps
     """Run one experiment; `steps` shortens the preset's runs (fast / paper scale on a GPU budget)."""
     out = os.path.join(runs, "experiments", scale)  # shared by all experiments of a scale
     rows: list[dict] = []
-    if steps is not None and scale == "smoke":
-        raise ValueError("--steps applies to the quick, fast and paper scales (smoke has its own)")
 
     def cfg_for(env: str, method: str, **overrides: Any):
-        return _cfg(scale, env, method, seeds, **({"steps": steps} if steps else {}), **overrides)
+        return scale_config(scale, env, method, seeds, steps, **overrides)
+
     if name == "nav2d_skill_sets":
         for m in ALL_METHODS:
             rows += train_eval(out, m, cfg_for("nav2d", m))

@@ -24,9 +24,8 @@ from typing import Any
 import numpy as np
 
 from envs_mjx.rooms.room import ROBOTS
-from experiments.nav2d import prepare_results, train_eval, write_csv
+from experiments.nav2d import prepare_results, scale_config, train_eval, write_csv
 from hasd_jax import evaluate, plots
-from hasd_jax.config import make_config
 
 EXPERIMENTS = ("hazard_room_pareto", "push_room_box_coverage")
 HASD_ALPHA = 0.2  # HaSD's fixed alpha (the paper's Nav2D value; it states none for the rooms)
@@ -40,10 +39,8 @@ SMOKE_PUSH = {"steps": 4800, "feedback.frequency": 1600}
 
 def room_config(scale: str, env: str, method: str, seeds: int, steps: int | None = None, **overrides: Any):
     """The scale's preset for one room x robot (smoke: the quick preset shrunk to SMOKE)."""
-    if scale == "smoke":
-        smoke = {**SMOKE, **SMOKE_PUSH} if env.startswith("push_room") else SMOKE
-        return make_config(env, method, "quick", seeds=seeds, **{**smoke, **overrides})
-    return make_config(env, method, scale, seeds=seeds, **({"steps": steps} if steps else {}), **overrides)
+    smoke = {**SMOKE, **SMOKE_PUSH} if env.startswith("push_room") else SMOKE
+    return scale_config(scale, env, method, seeds, steps, smoke=smoke, **overrides)
 
 
 def _label_lsd(rows: list[dict]) -> list[dict]:
