@@ -20,7 +20,8 @@ left() { echo $(( ${BUDGET:-560} - ($(date +%s) - START) )); }
 for STAGE in ${STAGES:-bench}; do
   case $STAGE in
   bench)
-    timeout ${BENCH_TIMEOUT:-300} python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
+    T=$(left); T=$(( T - 20 < ${BENCH_TIMEOUT:-300} ? T - 20 : ${BENCH_TIMEOUT:-300} ))
+    timeout $T python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
       ${BENCH_ARGS:-} --out "$OUT/bench.json" 2>&1 | grep -v -i warp ;;
   train)
     # JOBS="env:method:preset:steps:seeds[:alphas]" (alphas comma separated); TRAIN_ARGS go to every job.
