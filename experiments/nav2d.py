@@ -139,8 +139,10 @@ def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
     plots.skills_figure(path, panels, room)
 
 
-def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps: int | None = None) -> list[dict]:
-    """Run one experiment; `steps` shortens the preset's runs (fast / paper scale on a GPU budget)."""
+def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps: int | None = None,
+               budgets: tuple[int, ...] | None = None) -> list[dict]:
+    """Run one experiment; `steps` shortens the preset's runs (fast / paper scale on a GPU budget) and
+    `budgets` replaces the budget grid of nav2d_budget / nav2d_query_selection (a subset on a CPU)."""
     out = os.path.join(runs, "experiments", scale)  # shared by all experiments of a scale
     rows: list[dict] = []
 
@@ -173,10 +175,10 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps
         rows.append({"tag": "all", "hypervolume": hv})
     elif name in ("nav2d_budget", "nav2d_query_selection"):
         if name == "nav2d_budget":
-            budgets = SMOKE_BUDGETS if scale == "smoke" else BUDGETS
+            budgets = budgets or (SMOKE_BUDGETS if scale == "smoke" else BUDGETS)
             settings = [(m, b, "uniform") for m in ("hasd", "smerl_pbrl", "ahasd") for b in budgets]
         else:
-            budgets = SMOKE_BUDGETS if scale == "smoke" else SELECTION_BUDGETS
+            budgets = budgets or (SMOKE_BUDGETS if scale == "smoke" else SELECTION_BUDGETS)
             settings = [("hasd", b, s) for s in ("uniform", "disagreement", "entropy") for b in budgets]
         hv_rows = []
         for m, b, sel in settings:
@@ -206,13 +208,14 @@ EXPERIMENTS = ("nav2d_skill_sets", "nav2d_alpha", "nav2d_pareto", "nav2d_budget"
                "nav2d_alpha_generalisation", "nav2d_query_selection")
 
 
-def prepare_results(p: argparse.ArgumentParser, a: argparse.Namespace, prog: str, argv: list[str]) -> tuple[int, str]:
+def prepare_results(p: argparse.ArgumentParser, a: argparse.Namespace, prog: str, argv: list[str],
+                    suffix: str = "") -> tuple[int, str]:
     """Shared by the experiment entry points: check --steps, resolve seeds and the results folder
     (results/<name>/<scale>[_<k>k]), and record the exact command there. Returns (seeds, results)."""
     if a.steps is not None and (a.steps <= 0 or a.scale == "smoke"):
         p.error("--steps must be positive and applies to the quick, fast and paper scales")
     seeds = a.seeds or {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}[a.scale]
-    tag = a.scale if a.steps is None else f"{a.scale}_{a.steps // 1000}k"
+    tag = (a.scale if a.steps is None else f"{a.scale}_{a.steps // 1000}k") + suffix
     results = a.results or os.path.join("results", a.name, tag)
     os.makedirs(results, exist_ok=True)
     with open(os.path.join(results, "command.txt"), "w") as f:
@@ -239,9 +242,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", default="runs")
     p.add_argument("--steps", type=int, default=None,
                    help="env steps per run instead of the preset's (results default to results/<name>/<scale>_<k>k)")
+    p.add_argument("--budgets", default=None,
+                   help="nav2d_budget / nav2d_query_selection: comma-separated total budgets instead of the grid "
+                        "(results default to results/<name>/<scale>_b<b1>-<b2>...)")
     a = p.parse_args(argv)
-    seeds, results = prepare_results(p, a, "experiments.nav2d", argv)
-    experiment(a.name, a.scale, seeds, results, a.runs, steps=a.steps)
+    budgets = None
+    if a.budgets is not None:
+        if a.name not in ("nav2d_budget", "nav2d_query_selection"):
+            p.error("--budgets applies to nav2d_budget and nav2d_query_selection")
+        try:
+            budgets = tuple(int(b) for b in a.budgets.split(","))
+        except ValueError:
+            p.error(f"--budgets must be comma-separated integers, got {a.budgets!r}")
+        if min(budgets) <= 0:
+            p.error("--budgets must be positive")
+    seeds, results = prepare_results(p, a, "experiments.nav2d", argv,
+                                     suffix="_b" + "-".join(map(str, budgets)) if budgets else "")
+    experiment(a.name, a.scale, seeds, results, a.runs, steps=a.steps, budgets=budgets)
     print(f"wrote {results}")
     return 0
 

@@ -27,3 +27,31 @@ def test_experiment_smoke(tmp_path, name):
 def test_unknown_experiment_is_rejected():
     with pytest.raises(SystemExit):
         nav2d.main(["nav2d_everything"])
+
+
+def test_budgets_option_replaces_the_grid_and_names_the_results(monkeypatch, tmp_path):
+    """--budgets runs only those budgets (queries per session = budget / sessions) into
+    results/<name>/<scale>_b<...>; training is faked here, the real grid runs in test_experiments_grid_budget."""
+    calls = []
+
+    def fake(out, tag, cfg, alphas=None):
+        calls.append((tag, cfg.feedback.queries))
+        return [{"tag": tag, "run": "s0", "method": cfg.method, "env": cfg.env, "seed": 0, "steps": cfg.steps,
+                 "alpha": 0.2, "coverage": 10, "coverage_norm": 0.5, "alignment": 0.0, "alignment_norm": 0.5,
+                 "hazard_rate": 0.0, "skills_in_hazard": 0.0, "group": out}]
+
+    monkeypatch.setattr(nav2d, "train_eval", fake)
+    monkeypatch.chdir(tmp_path)
+    assert nav2d.main(["nav2d_budget", "--scale", "quick", "--budgets", "60,600", "--runs", "runs"]) == 0
+    assert calls == [(f"{m}_uniform_b{b}", b // 6) for m in ("hasd", "smerl_pbrl", "ahasd") for b in (60, 600)]
+    out = tmp_path / "results" / "nav2d_budget" / "quick_b60-600"
+    assert {r["budget"] for r in csv.DictReader(open(out / "hypervolume.csv"))} == {"60", "600"}
+    assert "--budgets 60,600" in open(out / "command.txt").read()
+
+
+@pytest.mark.parametrize("argv", [["nav2d_alpha", "--budgets", "40"], ["nav2d_budget", "--budgets", "40,x"],
+                                  ["nav2d_budget", "--budgets", "0,40"]])
+def test_bad_budgets_are_rejected(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        nav2d.main(argv)
+    assert e.value.code == 2 and "--budgets" in capsys.readouterr().err
