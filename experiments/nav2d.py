@@ -110,9 +110,18 @@ def pareto_figure(path: str, rows: list[dict], label_key: str = "label", title: 
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5, 4))
-    for lab in dict.fromkeys(r[label_key] for r in rows):
-        pts = [(r["alignment_norm"], r["coverage_norm"]) for r in rows if r[label_key] == lab]
-        ax.scatter(*zip(*pts), label=str(lab), s=25)
+    labels = list(dict.fromkeys(str(r[label_key]) for r in rows))
+    # one colour per label: methods from a qualitative map, the alpha-HaSD points (one label per alpha)
+    # as triangles along a sequential one, so 11+ labels never share a colour
+    per_alpha = [lab for lab in labels if lab.startswith("a-HaSD")]
+    others = [lab for lab in labels if lab not in per_alpha]
+    qualitative = plt.cm.tab10 if len(others) <= 10 else plt.cm.tab20
+    style = {lab: (qualitative(i % qualitative.N), "o") for i, lab in enumerate(others)}
+    style.update({lab: (plt.cm.viridis(i / max(1, len(per_alpha) - 1) * 0.9), "^") for i, lab in enumerate(per_alpha)})
+    for lab in labels:
+        pts = [(r["alignment_norm"], r["coverage_norm"]) for r in rows if str(r[label_key]) == lab]
+        colour, marker = style[lab]
+        ax.scatter(*zip(*pts), label=lab, s=25, color=colour, marker=marker)
     pts = [(r["alignment_norm"], r["coverage_norm"]) for r in rows]
     front = evaluate.pareto_front(pts)
     ax.plot(front[:, 0], front[:, 1], "k--", lw=1, label="front")
