@@ -35,6 +35,9 @@ class SACConfig:
     gamma: float = 0.99
     tau: float = 0.005  # Polyak rate (the appendix's smoothing coefficient 0.995 = 1 - tau)
     init_log_alpha: float = 0.0
+    # entropy-temperature lr; None = actor_lr (the reference). Adam moves log(alpha) by about lr per
+    # actor step, so with N envs per scan step the temperature anneals N x slower in env steps
+    alpha_lr: float | None = None
     learning_starts: int = 5000  # env steps of uniform random actions before any update
 
 
@@ -273,6 +276,7 @@ def validate(cfg: TrainConfig) -> None:
     _check(0 < s.tau <= 1, "sac.tau must be in (0, 1]")
     for name in ("critic_lr", "actor_lr"):
         _check(getattr(s, name) > 0, f"sac.{name} must be positive")
+    _check(s.alpha_lr is None or s.alpha_lr > 0, f"sac.alpha_lr must be positive or None, got {s.alpha_lr!r}")
     _check(s.learning_starts >= 0, "sac.learning_starts must be >= 0")
     _check(k.z_dim > 0 and k.phi_lr > 0 and k.dual_lambda0 > 0 and k.phi_updates >= 1, "invalid skill settings")
     _check(f.selection in SELECTIONS, f"unknown query selection {f.selection!r}; known: {', '.join(SELECTIONS)}")

@@ -68,3 +68,18 @@ def test_update_block_runs_and_is_finite():
     s2, metrics = tqc.update_block(m, s, batch, jnp.ones((4, 8)), jax.random.PRNGKey(1), 2)
     assert all(np.isfinite(float(v)) for v in metrics.values())
     assert not np.allclose(jax.tree.leaves(s2.actor)[0], jax.tree.leaves(s.actor)[0])
+
+
+def test_alpha_lr_sets_the_temperature_step():
+    """Adam's first step moves log(alpha) by its lr: alpha_lr (or actor_lr when None) per actor step.
+    Multi-env presets rely on this to keep the temperature's schedule per env step."""
+    obs = jnp.ones((8, 3))
+    moves = {}
+    for alpha_lr in (None, 0.01):
+        cfg = SACConfig(hidden=(16, 16), actor_lr=1e-4, alpha_lr=alpha_lr)
+        m = tqc.make_sac(cfg, 2)
+        s = tqc.init_sac(m, jax.random.PRNGKey(0), 3, 2, 0.0)
+        s2, _ = tqc.actor_update(m, s, obs, jax.random.PRNGKey(1))
+        moves[alpha_lr] = abs(float(s2.log_alpha - s.log_alpha))
+    np.testing.assert_allclose(moves[None], 1e-4, rtol=1e-2)
+    np.testing.assert_allclose(moves[0.01], 0.01, rtol=1e-2)
