@@ -134,6 +134,28 @@ def pareto_figure(path: str, rows: list[dict], label_key: str = "label", title: 
     return evaluate.hypervolume_2d(pts)
 
 
+def hypervolume_figure(path: str, hv_rows: list[dict]) -> None:
+    """Hypervolume against the feedback budget per (method, selection): mean over seeds, min-max band."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for method, sel in dict.fromkeys((r["method"], r["selection"]) for r in hv_rows):
+        mine = [r for r in hv_rows if (r["method"], r["selection"]) == (method, sel)]
+        budgets = sorted({int(r["budget"]) for r in mine})
+        hv = [[float(r["hypervolume"]) for r in mine if int(r["budget"]) == b] for b in budgets]
+        line, = ax.plot(budgets, [np.mean(h) for h in hv], "o-", label=f"{method} ({sel})")
+        ax.fill_between(budgets, [min(h) for h in hv], [max(h) for h in hv], color=line.get_color(), alpha=0.2)
+    ax.set_xscale("log")
+    ax.minorticks_off()
+    ticks = sorted({int(r["budget"]) for r in hv_rows})
+    ax.set_xticks(ticks, [str(b) for b in ticks])
+    ax.set_xlabel("total feedback budget (labels)")
+    ax.set_ylabel("hypervolume")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    plots._save(fig, path)
+
+
 def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
     """One skills panel per row (its first-seed rollouts, filtered by alpha where given)."""
     import envs_mjx
@@ -202,6 +224,7 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps
                                 "hypervolume": evaluate.hypervolume_2d(pts)})
         pareto_figure(os.path.join(results, "figure.png"), rows, title=name)
         write_csv(os.path.join(results, "hypervolume.csv"), hv_rows)
+        hypervolume_figure(os.path.join(results, "hypervolume.png"), hv_rows)
     elif name == "nav2d_conflicting":
         for env in ("nav2d_north_east", "nav2d_stack3"):
             rows += [dict(r, preference=env) for r in train_eval(out, env, cfg_for(env, "ahasd"),

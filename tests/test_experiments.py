@@ -47,6 +47,7 @@ def test_budgets_option_replaces_the_grid_and_names_the_results(monkeypatch, tmp
     out = tmp_path / "results" / "nav2d_budget" / "quick_b60-600"
     assert {r["budget"] for r in csv.DictReader(open(out / "hypervolume.csv"))} == {"60", "600"}
     assert "--budgets 60,600" in open(out / "command.txt").read()
+    assert (out / "hypervolume.png").is_file() and (out / "figure.png").is_file()
 
 
 @pytest.mark.parametrize("argv", [["nav2d_alpha", "--budgets", "40"], ["nav2d_budget", "--budgets", "40,x"],

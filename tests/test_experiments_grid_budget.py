@@ -12,6 +12,7 @@ def test_budget_then_query_selection_share_uniform_runs(smoke_experiment, smoke_
     assert {(r["method"], int(r["budget"])) for r in hv} == {(m, b) for m in ("hasd", "smerl_pbrl", "ahasd")
                                                            for b in nav2d.SMOKE_BUDGETS}
     assert all(float(r["hypervolume"]) >= 0 for r in hv)
+    assert (res / "hypervolume.png").is_file() and (res / "figure.png").is_file()
     assert {int(r["budget"]) for r in rows} == set(nav2d.SMOKE_BUDGETS)
     before = set(smoke_groups())
     res, rows = smoke_experiment("nav2d_query_selection")
