@@ -60,10 +60,10 @@ bench-sharding: install  ## runs/s of the Nav2D alpha grid sharded over 1..all l
 bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
 	$(BIN)/python -m experiments.bench_rooms --out results/bench/rooms_$(shell date +%Y%m%d).json
 
-experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|fast|paper [STEPS=] [ROBOTS=] -> results/<NAME>/<SCALE>/
+experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|fast|paper [STEPS=] [ROBOTS=] [BUDGETS=] -> results/<NAME>/<SCALE>/
 	@test -n "$(NAME)" || (echo "error: give NAME=<experiment>" >&2; exit 2)
 	$(BIN)/python -m experiments.nav2d $(NAME) --scale $(SCALE) $(if $(STEPS),--steps $(STEPS)) \
-		$(if $(ROBOTS),--robots $(ROBOTS))
+		$(if $(ROBOTS),--robots $(ROBOTS)) $(if $(BUDGETS),--budgets $(BUDGETS))
 
 label: install  ## make label RUN=runs/nav2d/hasd/<name>/<run> [PORT=8765 ANNOTATOR=me]
 	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
