@@ -165,14 +165,18 @@ def fast_preset(env: str) -> dict[str, Any]:
     """`paper` with 16 envs per run and the same gradient samples per env step.
 
     One scan step collects 16 transitions and still makes `utd` = 4 critic updates, each on a
-    16x larger batch (4096, the paper's 4 x 256 samples per env step). On a GPU a 4096-batch update
-    costs about as much as a 256-batch one (both are latency-bound), and in the MJX rooms the 16
-    envs step in the time of one, so a run needs 16x fewer sequential steps. Feedback schedule,
-    learning start and buffer size stay in env steps, as in `paper`.
+    16x larger batch (4096, the paper's 4 x 256 samples per env step), so a run needs 16x fewer
+    sequential steps; a 4096-batch step still costs 5.7x a 256-batch one on an H200 at Nav2D's
+    widths (measured: 2.8x the paper preset's env-steps/s, not 16x). Feedback schedule,
+    learning start and buffer size stay in env steps, as in `paper`. So does the entropy temperature's
+    schedule: Adam moves log(alpha) by about its lr per actor step, and a fast run makes 16x fewer
+    actor steps per env step, so its temperature lr is 16x the actor lr. Without that the policy
+    stayed near-uniform past 100K env steps on an H200 (README, "Fast against paper preset").
     """
     base = paper_preset(env)
+    sac = base["sac"]
     base.update(num_envs=FAST_ENVS, chunk=base["chunk"] * 4,  # a chunk is seconds here: checkpoint less often
-                sac=replace(base["sac"], batch_size=base["sac"].batch_size * FAST_ENVS))
+                sac=replace(sac, batch_size=sac.batch_size * FAST_ENVS, alpha_lr=sac.actor_lr * FAST_ENVS))
     return base
 
 

@@ -1,0 +1,25 @@
+"""The presets' invariants: `fast` keeps the paper's per-env-step schedules, `quick` stays CPU-sized."""
+import pytest
+
+from hasd_jax.config import make_config
+
+
+def _per_env_step(cfg):
+    """(gradient samples, temperature lr x actor steps) per env step."""
+    s = cfg.sac
+    alpha_lr = s.actor_lr if s.alpha_lr is None else s.alpha_lr
+    return s.utd * s.batch_size / cfg.num_envs, alpha_lr * (s.utd // s.policy_delay) / cfg.num_envs
+
+
+@pytest.mark.parametrize("env", ["nav2d", "hazard_room_point", "push_room_ant"])
+def test_fast_keeps_the_paper_schedules_per_env_step(env):
+    paper, fast = make_config(env, "hasd", "paper"), make_config(env, "hasd", "fast")
+    assert fast.num_envs == 16 and paper.num_envs == 1
+    assert _per_env_step(fast) == pytest.approx(_per_env_step(paper))
+    # the feedback schedule, learning start and networks are the paper's, in env steps
+    assert (fast.feedback, fast.sac.learning_starts, fast.sac.hidden, fast.steps) == \
+        (paper.feedback, paper.sac.learning_starts, paper.sac.hidden, paper.steps)
+
+
+def test_paper_uses_the_reference_temperature_lr():
+    assert make_config("nav2d", "hasd", "paper").sac.alpha_lr is None  # = actor_lr, as in the reference
