@@ -205,11 +205,11 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps
         hv = pareto_figure(os.path.join(results, "figure.png"), rows, title="Nav2D Pareto front")
         rows.append({"tag": "all", "hypervolume": hv})
     elif name in ("nav2d_budget", "nav2d_query_selection"):
+        grid = BUDGETS if name == "nav2d_budget" else SELECTION_BUDGETS
+        budgets = budgets or (SMOKE_BUDGETS if scale == "smoke" else grid)
         if name == "nav2d_budget":
-            budgets = budgets or (SMOKE_BUDGETS if scale == "smoke" else BUDGETS)
             settings = [(m, b, "uniform") for m in ("hasd", "smerl_pbrl", "ahasd") for b in budgets]
         else:
-            budgets = budgets or (SMOKE_BUDGETS if scale == "smoke" else SELECTION_BUDGETS)
             settings = [("hasd", b, s) for s in ("uniform", "disagreement", "entropy") for b in budgets]
         hv_rows = []
         for m, b, sel in settings:

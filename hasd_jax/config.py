@@ -40,6 +40,11 @@ class SACConfig:
     alpha_lr: float | None = None
     learning_starts: int = 5000  # env steps of uniform random actions before any update
 
+    @property
+    def temperature_lr(self) -> float:
+        """The entropy temperature's lr: alpha_lr, or actor_lr where it is None."""
+        return self.actor_lr if self.alpha_lr is None else self.alpha_lr
+
 
 @dataclass(frozen=True)
 class SkillConfig:

@@ -7,8 +7,7 @@ from hasd_jax.config import make_config
 def _per_env_step(cfg):
     """(gradient samples, temperature lr x actor steps) per env step."""
     s = cfg.sac
-    alpha_lr = s.actor_lr if s.alpha_lr is None else s.alpha_lr
-    return s.utd * s.batch_size / cfg.num_envs, alpha_lr * (s.utd // s.policy_delay) / cfg.num_envs
+    return s.utd * s.batch_size / cfg.num_envs, s.temperature_lr * (s.utd // s.policy_delay) / cfg.num_envs
 
 
 @pytest.mark.parametrize("env", ["nav2d", "hazard_room_point", "push_room_ant"])
