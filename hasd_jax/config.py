@@ -120,6 +120,7 @@ class TrainConfig:
     chunk: int = 25_000  # env steps per jitted call (progress, logging, checkpoints)
     checkpoint_every: int = 1  # chunks
     eval_skills: int = 2000
+    curve_skills: int = 0  # >0: after each chunk, roll out this many skills and log curve_coverage etc.
     sac: SACConfig = field(default_factory=SACConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
@@ -269,6 +270,8 @@ def validate(cfg: TrainConfig) -> None:
     for name in ("steps", "num_envs", "seeds", "chunk", "eval_skills", "buffer_size", "checkpoint_every"):
         v = getattr(cfg, name)
         _check(isinstance(v, int) and not isinstance(v, bool) and v > 0, f"{name} must be a positive integer, got {v!r}")
+    _check(isinstance(cfg.curve_skills, int) and cfg.curve_skills >= 0,
+           f"curve_skills must be an integer >= 0, got {cfg.curve_skills!r}")
     _check(cfg.seed >= 0, f"seed must be >= 0, got {cfg.seed}")
     _check(cfg.steps >= cfg.num_envs, "steps must be at least num_envs")
     _check(len(cfg.alphas) > 0, "alphas must not be empty")

@@ -58,7 +58,7 @@ def skills_figure(path: str, panels: Sequence[tuple[str, np.ndarray, np.ndarray]
 
 
 def curves_figure(path: str, logs: Sequence[dict], keys: Sequence[str] = ("episode_return", "episode_cost",
-                                                                         "skill_reward", "alpha_ent")) -> None:
+                                                                         "skill_reward", "alpha_ent", "curve_coverage")) -> None:
     """Training curves from metrics.jsonl lines of one run."""
     keys = [k for k in keys if any(k in l for l in logs)]
     if not keys:

@@ -284,6 +284,8 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
         bar = tqdm(total=total * cfg.num_envs, initial=step * cfg.num_envs, unit="step", dynamic_ncols=True,
                    desc=f"{cfg.env}/{cfg.method} x{len(runs)}")
     chunks = 0
+    curve = _learning_curve(trainer, cfg, runs) if cfg.curve_skills else None
+    train_s = _last_value(group, runs, "train_s") if resume else 0.0
     human_steps = trainer.human_steps
     own_live = trainer.human and live is None
     if own_live:
@@ -307,12 +309,17 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
                               {"step": step * cfg.num_envs, "status": "failed", "reason": bad})
             raise RunFailed(f"training stopped at step {step * cfg.num_envs}: {bad}; last good checkpoint kept in {group}/checkpoints")
         sps = n * cfg.num_envs / elapsed
+        train_s += elapsed
+        curves = curve(states) if curve is not None else None
         reward_state = states.reward
         if rs is not None and reward_state is not None:
             reward_state = _reward_view(reward_state)
         for i, r in enumerate(runs if writer else ()):
             rec = {k: (v[i] if isinstance(v, list) else v) for k, v in log.items()}
             rec["sps"] = sps
+            rec["train_s"] = train_s
+            if curves is not None:
+                rec.update(curves[i])
             if reward_state is not None:
                 rec["reward_sessions"] = int(reward_state.sessions[i])
                 rec["reward_accuracy"] = float(reward_state.accuracy[i])
@@ -333,6 +340,36 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
     if own_live:
         live.close()
     return trainer, states
+
+
+def _learning_curve(trainer: Trainer, cfg: TrainConfig, runs: list[dict]):
+    """states -> per-run curve_* metrics of `cfg.curve_skills` skills (the same z every chunk, so a
+    curve's steps differ by training alone), or None on processes that do not write. It is how a
+    preset's time to reach a coverage is read off metrics.jsonl (with train_s, its training seconds)."""
+    rollout = evaluate.make_rollout(trainer)
+
+    def measure(states: Any) -> list[dict] | None:
+        actors = states.sac.actor
+        if sharding.is_sharded(actors):
+            actors = sharding.to_host(actors)
+        if not sharding.is_writer():
+            return None
+        out = []
+        for i, r in enumerate(runs):
+            actor = jax.tree.map(lambda x: x[i], actors)
+            rolled = evaluate.rollout_skills(trainer, actor, jax.random.PRNGKey(20_000 + r["seed"]), cfg.curve_skills,
+                                             alpha=r["alpha"], rollout=rollout)
+            m = evaluate.metrics_from_rollouts(rolled, trainer.env.room)
+            out.append({f"curve_{k}": m[k] for k in ("coverage", "coverage_norm", "alignment", "alignment_norm")})
+        return out
+
+    return measure
+
+
+def _last_value(group: str, runs: list[dict], key: str) -> float:
+    """`key` of the first run's last metrics line (0 if none): what a resumed run continues from."""
+    logs = _read_jsonl(os.path.join(group, runs[0]["name"], "metrics.jsonl")) if runs else []
+    return float(logs[-1].get(key, 0.0)) if logs else 0.0
 
 
 def _reward_view(reward: Any) -> Any:

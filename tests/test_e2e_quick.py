@@ -30,7 +30,7 @@ def random_policy_coverage(num: int) -> int:
 
 
 def test_quick_lsd_and_hasd(tmp_path):
-    cfg = make_config("nav2d", "hasd", "quick", alphas=(0.0, 0.2))
+    cfg = make_config("nav2d", "hasd", "quick", alphas=(0.0, 0.2), curve_skills=100)
     hasd_group = runner.create_group(cfg, str(tmp_path), "e2e")
     trainer, states = runner.train_group(hasd_group, progress=False)
     res = runner.evaluate_group(hasd_group, trainer, states)
@@ -47,6 +47,13 @@ def test_quick_lsd_and_hasd(tmp_path):
         assert os.path.isfile(os.path.join(run, f)), f
     lines = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
     assert lines[-1]["step"] == 100_000 and lines[-1]["reward_sessions"] == 6
+    # the learning curve (curve_skills): every chunk's line has it, with its cumulative training seconds;
+    # LSD's curve ends, like its full evaluation, far above a random policy
+    lsd_lines = [json.loads(x) for x in open(os.path.join(hasd_group, "s0_a0", "metrics.jsonl"))]
+    assert len(lsd_lines) == 4 and lsd_lines[-1]["step"] == 100_000  # chunks end on whole episodes
+    assert all(isinstance(l["curve_coverage"], int) and 0 <= l["curve_alignment_norm"] <= 1.5 for l in lsd_lines)
+    assert np.all(np.diff([l["train_s"] for l in lsd_lines]) > 0)
+    assert lsd_lines[-1]["curve_coverage"] > 3 * random_policy_coverage(100)
     # metrics are recomputable from rollouts.npz alone
     r = evaluate.load_rollouts(os.path.join(run, "eval", "rollouts.npz"))
     again = evaluate.metrics_from_rollouts(r, envs_mjx.make("nav2d").room)
