@@ -155,8 +155,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _exit(code: int) -> None:
-    """Exit without interpreter-shutdown noise: after an error, orbax's background threads can print
-    tracebacks while the interpreter tears down, which would bury the one error line."""
+    """Exit without interpreter-shutdown noise after an error, so the error line stays the last one.
+    (The stray "Event loop is closed" tracebacks after a broken checkpoint came from tensorstore reads
+    still in flight, which os._exit alone cannot stop; runner._draining_event_loops waits for them.)"""
     sys.stdout.flush()
     sys.stderr.flush()
     if code != 0:

@@ -11,6 +11,8 @@
 """
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import dataclasses
 import datetime as dt
 import json
@@ -106,6 +108,46 @@ def _manager(group: str):
                                  options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True))
 
 
+_DRAIN_S = 60.0  # at most this long for tensorstore reads still in flight after a failed restore
+
+
+@contextlib.contextmanager
+def _draining_event_loops():
+    """Event loops that finish their pending tasks before they close, while orbax runs inside.
+
+    Orbax runs each of its coroutines in a fresh loop (`run_until_complete`, then `close`) and
+    gathers one tensorstore future per array. When one read fails (a corrupt checkpoint), gather
+    raises at once and the loop is closed with the other reads still in flight; as each finishes,
+    tensorstore's callback thread calls `loop.call_soon_threadsafe` on the closed loop and prints
+    "RuntimeError: Event loop is closed" tracebacks, racing the CLI's error line and its exit.
+    Waiting for those tasks (not cancelling them: a cancelled task leaves tensorstore's callback
+    registered) lets every callback land in an open loop, so the restore returns with nothing left
+    running. Without pending tasks (every successful restore) close is unchanged."""
+
+    class DrainingLoop(asyncio.SelectorEventLoop):
+        def close(self) -> None:
+            if not self.is_running() and not self.is_closed():
+                pending = [t for t in asyncio.all_tasks(self) if not t.done()]
+                if pending:
+                    self.run_until_complete(asyncio.wait(pending, timeout=_DRAIN_S))
+                    for t in pending:  # their errors repeat the one already raised
+                        if t.done() and not t.cancelled():
+                            t.exception()
+            super().close()
+
+    previous = asyncio.get_event_loop_policy()
+
+    class Policy(type(previous)):
+        def new_event_loop(self):
+            return DrainingLoop()
+
+    asyncio.set_event_loop_policy(Policy())
+    try:
+        yield
+    finally:
+        asyncio.set_event_loop_policy(previous)
+
+
 def _nonempty(tree: Any) -> dict:
     """The tree's leaves with elements, keyed by position: orbax refuses zero-size arrays, which
     MJX's Data has (e.g. `act` for a model without activations)."""
@@ -134,18 +176,19 @@ def restore_checkpoint(group: str, abstract: Any) -> tuple[int, Any] | None:
 
     if not os.path.isdir(os.path.join(group, "checkpoints")):
         return None
-    mngr = _manager(group)
-    step = mngr.latest_step()
-    if step is None:
-        mngr.close()
-        return None
-    try:
-        payload = mngr.restore(step, args=ocp.args.StandardRestore(_nonempty(abstract)))
-        states = _refill(abstract, payload)
-    except Exception as e:
-        raise ConfigError(f"broken checkpoint {group}/checkpoints/{step}: {type(e).__name__}") from None
-    finally:
-        mngr.close()
+    with _draining_event_loops():
+        mngr = _manager(group)
+        step = mngr.latest_step()
+        if step is None:
+            mngr.close()
+            return None
+        try:
+            payload = mngr.restore(step, args=ocp.args.StandardRestore(_nonempty(abstract)))
+            states = _refill(abstract, payload)
+        except Exception as e:
+            raise ConfigError(f"broken checkpoint {group}/checkpoints/{step}: {type(e).__name__}") from None
+        finally:
+            mngr.close()
     return int(step), states
 
 

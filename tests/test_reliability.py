@@ -80,7 +80,7 @@ def test_nan_guard_names_module_and_keeps_last_checkpoint(tmp_path):
     assert lines[-1]["status"] == "failed" and "not finite" in lines[-1]["reason"]
 
 
-def test_broken_checkpoint_is_a_clear_error(tmp_path):
+def test_broken_checkpoint_is_a_clear_error(tmp_path, monkeypatch):
     cfg = make_config("nav2d", "lsd", "quick", steps=800, num_envs=4, chunk=400, buffer_size=20_000,
                       **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "sac.learning_starts": 400})
     group = runner.create_group(cfg, str(tmp_path), "broken")
@@ -94,6 +94,17 @@ def test_broken_checkpoint_is_a_clear_error(tmp_path):
                        text=True, timeout=300)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert p.stderr.strip().splitlines()[-1].startswith("error: broken checkpoint")
+    # In process, where a late report cannot hide behind the exit: a failed restore must leave no
+    # tensorstore read in flight. Orbax closed its event loop at the first failed read, and each
+    # read still running then reported "Event loop is closed" from tensorstore's thread (an
+    # unraisable exception, the stray traceback in stderr above) after the error line.
+    late = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: late.append(repr(u.exc_value)))
+    for _ in range(3):
+        with pytest.raises(ConfigError, match="broken checkpoint"):
+            runner.evaluate_group(group)
+        time.sleep(0.2)
+    assert late == []
 
 
 BAD = [
