@@ -63,7 +63,7 @@ def test_resume_after_sigkill_is_exact(tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     ref_log = [json.loads(x) for x in open(tmp_path / "nav2d/hasd/ref/s0_a0.2/metrics.jsonl")]
     res_log = [json.loads(x) for x in open(group / "s0_a0.2" / "metrics.jsonl")]
-    drop = lambda rec: {k: v for k, v in rec.items() if k != "sps"}  # noqa: E731
+    drop = lambda rec: {k: v for k, v in rec.items() if k not in ("sps", "train_s")}  # noqa: E731  (wall clock)
     assert [drop(r) for r in ref_log] == [drop(r) for r in res_log]
 
 
