@@ -17,7 +17,9 @@ import json
 import math
 import os
 import sys
-from typing import Any, Sequence
+from typing import Sequence
+
+from hasd_jax.runner import read_metrics
 
 CURVE_KEYS = ("step", "train_s", "curve_coverage", "curve_alignment_norm")
 
@@ -27,15 +29,7 @@ def read_curve(run_dir: str) -> list[dict]:
     path = os.path.join(run_dir, "metrics.jsonl")
     if not os.path.exists(path):
         raise ValueError(f"no metrics.jsonl in {run_dir}")
-    out = []
-    with open(path) as f:
-        for line in f:
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a last line cut by a kill
-            if all(k in rec for k in CURVE_KEYS):
-                out.append({k: rec[k] for k in CURVE_KEYS})
+    out = [{k: rec[k] for k in CURVE_KEYS} for rec in read_metrics(path) if all(k in rec for k in CURVE_KEYS)]
     if not out:
         raise ValueError(f"{path} has no learning-curve lines: train with --set curve_skills=N")
     return out

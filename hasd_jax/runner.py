@@ -226,7 +226,7 @@ def _truncate_jsonl(path: str, last_step: int) -> None:
     """Drop lines logged after the checkpoint being resumed (they are recomputed identically)."""
     if not os.path.exists(path):
         return
-    keep = [rec for rec in _read_jsonl(path) if rec.get("step", 0) <= last_step]
+    keep = [rec for rec in read_metrics(path) if rec.get("step", 0) <= last_step]
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
         f.writelines(json.dumps(rec) + "\n" for rec in keep)
@@ -411,7 +411,7 @@ def _learning_curve(trainer: Trainer, cfg: TrainConfig, runs: list[dict]):
 
 def _last_value(group: str, runs: list[dict], key: str) -> float:
     """`key` of the first run's last metrics line (0 if none): what a resumed run continues from."""
-    logs = _read_jsonl(os.path.join(group, runs[0]["name"], "metrics.jsonl")) if runs else []
+    logs = read_metrics(os.path.join(group, runs[0]["name"], "metrics.jsonl")) if runs else []
     return float(logs[-1].get(key, 0.0)) if logs else 0.0
 
 
@@ -480,13 +480,13 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         box = [p["box_xy"] for _, p in parts] if "box_xy" in merged else None
         plots.skills_figure(os.path.join(run_dir, "plots", skills_png),
                             [(t, p["agent_xy"], p["z"]) for t, (_, p) in zip(titles, parts)], trainer.env.room, box)
-        logs = _read_jsonl(os.path.join(run_dir, "metrics.jsonl"))
+        logs = read_metrics(os.path.join(run_dir, "metrics.jsonl"))
         plots.curves_figure(os.path.join(run_dir, "plots", "curves.png"), logs)
         results[r["name"]] = metrics
     return results
 
 
-def _read_jsonl(path: str) -> list[dict]:
+def read_metrics(path: str) -> list[dict]:
     """Metric lines of a run, skipping status lines and a last line cut by a kill."""
     if not os.path.exists(path):
         return []

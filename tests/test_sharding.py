@@ -35,6 +35,7 @@ def _lines(group, run):
     for line in open(os.path.join(group, run, "metrics.jsonl")):
         rec = json.loads(line)
         rec.pop("sps")
+        rec.pop("train_s", None)  # wall clock, like sps
         out.append(rec)
     return out
 
