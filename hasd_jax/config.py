@@ -152,10 +152,12 @@ class TrainConfig:
 
 
 def paper_preset(env: str) -> dict[str, Any]:
-    """Appendix values: Nav2D or Safety-Gymnasium (rooms)."""
+    """Appendix values: Nav2D or Safety-Gymnasium (rooms). Nav2D adds a learning curve of 500 skills
+    per chunk (a GPU rolls them out in well under a second; the curve shows when a run is done); the
+    rooms do not, since 500 MJX rollouts of 200-400 steps would cost several seconds per chunk."""
     if env.startswith("nav2d"):
         return dict(
-            steps=1_000_000, num_envs=1, chunk=25_000,
+            steps=1_000_000, num_envs=1, chunk=25_000, curve_skills=500,
             sac=SACConfig(), skill=SkillConfig(), feedback=FeedbackConfig(),
         )
     long = any(r in env for r in ("doggo", "ant"))

@@ -22,3 +22,11 @@ def test_fast_keeps_the_paper_schedules_per_env_step(env):
 
 def test_paper_uses_the_reference_temperature_lr():
     assert make_config("nav2d", "hasd", "paper").sac.alpha_lr is None  # = actor_lr, as in the reference
+
+
+def test_learning_curves_only_where_they_are_cheap():
+    """Nav2D's GPU presets log a 500-skill curve per chunk; the rooms' MJX rollouts and the CPU preset don't."""
+    assert make_config("nav2d", "hasd", "paper").curve_skills == 500
+    assert make_config("nav2d", "lsd", "fast").curve_skills == 500
+    assert make_config("hazard_room_point", "hasd", "paper").curve_skills == 0
+    assert make_config("nav2d", "hasd", "quick").curve_skills == 0
