@@ -12,13 +12,14 @@ whose alignment_norm is too (or above). Writes curves.csv, time_to_quality.csv a
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
 import sys
 from typing import Sequence
 
+from experiments.nav2d import write_csv
+from hasd_jax import plots
 from hasd_jax.runner import read_metrics
 
 CURVE_KEYS = ("step", "train_s", "curve_coverage", "curve_alignment_norm")
@@ -73,19 +74,8 @@ def compare(groups: dict[str, str], reference: str, tolerance: float = 0.1) -> t
     return curve_rows, ttq
 
 
-def write_csv(path: str, rows: list[dict]) -> None:
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-
-
 def curves_figure(path: str, curve_rows: list[dict]) -> None:
     """Coverage against training seconds and against env steps, one panel pair per run."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     runs = sorted({r["run"] for r in curve_rows})
@@ -104,9 +94,7 @@ def curves_figure(path: str, curve_rows: list[dict]) -> None:
             ax.set_ylabel(f"{run}: coverage (bins)")
         axes[i, 0].legend(fontsize=8)
     fig.tight_layout()
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    plots._save(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
