@@ -392,10 +392,8 @@ def _learning_curve(trainer: Trainer, cfg: TrainConfig, runs: list[dict]):
     rollout = evaluate.make_rollout(trainer)
 
     def measure(states: Any) -> list[dict] | None:
-        actors = states.sac.actor
-        if sharding.is_sharded(actors):
-            actors = sharding.to_host(actors)
-        if not sharding.is_writer():
+        actors = _host_actors(states)
+        if actors is None:
             return None
         out = []
         for i, r in enumerate(runs):
@@ -407,6 +405,17 @@ def _learning_curve(trainer: Trainer, cfg: TrainConfig, runs: list[dict]):
         return out
 
     return measure
+
+
+def _host_actors(states: Any) -> Any | None:
+    """Every run's actor as host arrays, or None on a process that does not write. A sharded
+    state's shards may sit on other hosts, and gathering them is collective: every process calls this."""
+    actors = states.sac.actor
+    if sharding.is_sharded(actors):
+        actors = sharding.to_host(actors)
+        if not sharding.is_writer():
+            return None
+    return actors
 
 
 def _last_value(group: str, runs: list[dict], key: str) -> float:
@@ -447,11 +456,9 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         if restored is None:
             raise ConfigError(f"no checkpoint in {group}/checkpoints to evaluate")
         trained_steps, states = restored  # a run cut short is evaluated at its last checkpoint
-    actors = states.sac.actor
-    if sharding.is_sharded(actors):
-        actors = sharding.to_host(actors)
-        if not sharding.is_writer():
-            return {}
+    actors = _host_actors(states)
+    if actors is None:
+        return {}
     eval_alphas = alphas if alphas is not None else (tuple(cfg.alpha_set) if trainer.method.alpha_input else None)
     results = {}
     rollout = evaluate.make_rollout(trainer, sample_actions)
