@@ -101,6 +101,19 @@ def main(argv: list[str] | None = None) -> int:
 
     dev = jax.devices()[0]
     results = []
+
+    def write() -> None:  # after every row, so a call cut by its timeout keeps the rows it timed
+        out = {
+            "command": "python -m experiments.bench_rooms " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "device": {"platform": dev.platform, "kind": dev.device_kind, "count": jax.device_count()},
+            "jax": jax.__version__,
+            "env_kwargs": env_kwargs,
+            "results": results,
+        }
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as f:
+            json.dump(out, f, indent=2)
+
     header = f"{'env':<22}{'envs':>6}{'compile s':>11}{'ms/call':>10}{'env-steps/s':>14}"
     print(f"device: {dev.platform} {dev.device_kind}  ({args.steps_per_call} env steps per call)")
     print(header)
@@ -111,15 +124,7 @@ def main(argv: list[str] | None = None) -> int:
                 results.append(r)
                 print(f"{r['env']:<22}{n:>6}{r['compile_s']:>11.1f}{r['ms_per_call']:>10.2f}{r['env_steps_per_s']:>14,.0f}"
                       + ("" if r["finite"] else "  NaN!"), flush=True)
-    out = {
-        "device": {"platform": dev.platform, "kind": dev.device_kind, "count": jax.device_count()},
-        "jax": jax.__version__,
-        "env_kwargs": env_kwargs,
-        "results": results,
-    }
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(out, f, indent=2)
+                write()
     print(f"wrote {args.out}")
     return 0 if all(r["finite"] for r in results) else 1
 

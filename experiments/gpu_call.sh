@@ -4,6 +4,7 @@
 # back only small files (JSON, JSONL, CSV, PNG; no checkpoints, no rollouts) as $OUT/results.tgz.
 #
 #   STAGES="bench"                         make bench's full list -> $OUT/bench.json
+#   STAGES="rooms"  ROOMS_ARGS="--robots ..." experiments.bench_rooms (env-steps/s per room x robot) -> $OUT/bench_rooms.json
 #   STAGES="train"  JOBS="env:method:preset:steps:seeds[:alphas] ..."  training processes (concurrent;
 #                   SEQUENTIAL=1: one at a time, wall-clock per job in $OUT/timing.tsv)
 #   STAGES="exp"    EXPS="name:scale ..."  experiments (experiments.nav2d), concurrently
@@ -23,6 +24,9 @@ for STAGE in ${STAGES:-bench}; do
     T=$(left); T=$(( T - 20 < ${BENCH_TIMEOUT:-300} ? T - 20 : ${BENCH_TIMEOUT:-300} ))
     timeout $T python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
       ${BENCH_ARGS:-} --out "$OUT/bench.json" 2>&1 | grep -v -i warp ;;
+  rooms)
+    T=$(left); T=$(( T - 20 < ${ROOMS_TIMEOUT:-300} ? T - 20 : ${ROOMS_TIMEOUT:-300} ))
+    timeout $T python -m experiments.bench_rooms ${ROOMS_ARGS:-} --out "$OUT/bench_rooms.json" 2>&1 | grep -v -i warp ;;
   train)
     # JOBS="env:method:preset:steps:seeds[:alphas]" (alphas comma separated); TRAIN_ARGS go to every job.
     # SEQUENTIAL=1 runs the jobs one after another (for timings: nothing else on the GPU) and records
