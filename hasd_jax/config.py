@@ -121,6 +121,7 @@ class TrainConfig:
     checkpoint_every: int = 1  # chunks
     eval_skills: int = 2000
     curve_skills: int = 0  # >0: after each chunk, roll out this many skills and log curve_coverage etc.
+    integrator: str = ""  # MJX rooms: "" = the robot's own (Safety-Gymnasium's); euler | rk4 | implicitfast
     sac: SACConfig = field(default_factory=SACConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
@@ -276,6 +277,12 @@ def validate(cfg: TrainConfig) -> None:
            f"curve_skills must be an integer >= 0, got {cfg.curve_skills!r}")
     _check(cfg.seed >= 0, f"seed must be >= 0, got {cfg.seed}")
     _check(cfg.steps >= cfg.num_envs, "steps must be at least num_envs")
+    if cfg.integrator:
+        from envs_mjx.rooms.room import INTEGRATORS
+
+        _check(cfg.env.startswith(("hazard_room", "push_room")),
+               f"integrator is an MJX room option; {cfg.env!r} has no integrator to set")
+        _check(cfg.integrator in INTEGRATORS, f"unknown integrator {cfg.integrator!r}; choose from {', '.join(INTEGRATORS)}")
     _check(len(cfg.alphas) > 0, "alphas must not be empty")
     for a in tuple(cfg.alphas) + tuple(cfg.alpha_set):
         _check(math.isfinite(a), f"alpha must be finite, got {a}")

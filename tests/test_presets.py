@@ -30,3 +30,18 @@ def test_learning_curves_only_where_they_are_cheap():
     assert make_config("nav2d", "lsd", "fast").curve_skills == 500
     assert make_config("hazard_room_point", "hasd", "paper").curve_skills == 0
     assert make_config("nav2d", "hasd", "quick").curve_skills == 0
+
+
+def test_integrator_reaches_the_trainers_env_and_is_checked():
+    import mujoco
+
+    from hasd_jax.config import ConfigError, TrainConfig, validate
+    from hasd_jax.train import make_trainer
+
+    cfg = TrainConfig(env="hazard_room_ant", method="lsd", steps=1000, num_envs=2, chunk=1000, integrator="euler")
+    validate(cfg)
+    assert make_trainer(cfg).env.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    with pytest.raises(ConfigError, match="unknown integrator 'verlet'"):
+        validate(TrainConfig(env="hazard_room_ant", integrator="verlet"))
+    with pytest.raises(ConfigError, match="no integrator to set"):
+        validate(TrainConfig(env="nav2d", integrator="euler"))

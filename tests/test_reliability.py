@@ -135,6 +135,8 @@ BAD = [
     ({"sac.critic_lr": 0.0}, "sac.critic_lr must be positive"),
     ({"sac.alpha_lr": -1e-3}, "sac.alpha_lr must be positive or None"),
     ({"curve_skills": -5}, "curve_skills must be an integer >= 0"),
+    ({"integrator": "euler"}, "has no integrator to set"),
+    ({"env": "hazard_room_ant", "integrator": "verlet"}, "unknown integrator 'verlet'"),
     ({"sac.drop_per_net": 25}, "drop_per_net"),
     ({"sac.learning_starts": -1}, "learning_starts"),
     ({"feedback.selection": "greedy"}, "unknown query selection"),

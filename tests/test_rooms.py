@@ -263,3 +263,13 @@ def test_point_pushes_the_box():
 def test_box_rests_without_contact():
     states = _rollout("push_room_point", np.zeros((20, 2)))
     np.testing.assert_allclose(states[-1].info["box"], [0.0, 0.0], atol=1e-4)
+
+
+def test_integrator_option_sets_mujoco_and_rejects_unknown_names():
+    """Racecar and Ant keep Safety-Gymnasium's RK4 unless asked; the override reaches the model."""
+    import mujoco
+
+    assert room.Room("racecar").mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    assert room.Room("racecar", integrator="Euler").mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    with pytest.raises(ValueError, match="unknown integrator 'rk5'"):
+        room.Room("ant", integrator="rk5")

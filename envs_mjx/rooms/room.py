@@ -28,7 +28,9 @@ a position servo in [-0.785, 0.785] rad).
 Physics: each env step runs `substeps` MJX steps of the robot's own timestep; the defaults are
 Safety-Gymnasium's (10 steps of 0.002 s Point, 0.004 s Car/Racecar, 0.01 s Doggo/Ant). `timestep`
 overrides the physics dt (fewer, longer steps are much faster in MJX; check them against native
-MuJoCo before use). MJX collision changes per robot are documented in each robots/*.xml.
+MuJoCo before use), and `integrator` the integrator (Racecar and Ant use RK4, four forward passes
+per physics step; experiments/rooms_solver.py measures what Euler costs in fidelity). MJX collision
+changes per robot are documented in each robots/*.xml.
 """
 from __future__ import annotations
 
@@ -181,6 +183,18 @@ def sensor_layout(m: mujoco.MjModel) -> SensorLayout:
     )
 
 
+INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+               "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+
+
+def integrator_enum(name: str) -> int:
+    """MuJoCo's integrator from its name (the ones MJX runs); a clear error for any other."""
+    try:
+        return INTEGRATORS[name.lower()]
+    except KeyError:
+        raise ValueError(f"unknown integrator {name!r}; choose from {', '.join(INTEGRATORS)}") from None
+
+
 def quat_to_mat(q: jax.Array) -> jax.Array:
     """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
     q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
@@ -228,6 +242,7 @@ class Room(Env):
         box_in_obs: bool = True,
         solver_iterations: int | None = None,
         ls_iterations: int | None = None,
+        integrator: str | None = None,
     ):
         self.robot = robot
         self.push = bool(push)
@@ -239,6 +254,8 @@ class Room(Env):
             m.opt.iterations = int(solver_iterations)
         if ls_iterations is not None:
             m.opt.ls_iterations = int(ls_iterations)
+        if integrator is not None:
+            m.opt.integrator = integrator_enum(integrator)
         self.mj_model = m
         self.sys = mjx.put_model(m)
         self.dt = float(m.opt.timestep) * self.substeps
@@ -353,8 +370,12 @@ class Room(Env):
         return self._first
 
     def step(self, state: State, action: jax.Array) -> State:
+        return self.advance(state, self.physics(state.pipeline_state, self.ctrl(action)))
+
+    def advance(self, state: State, data: mjx.Data) -> State:
+        """The State after `state` whose physics ended in `data` (step = physics + this; a study of
+        the physics itself, experiments/rooms_solver.py, steps the physics its own way)."""
         info = state.info
-        data = self.physics(state.pipeline_state, self.ctrl(action))
         f = self.features(data)
         new_info = {
             "pos": f["pos"],
