@@ -5,6 +5,7 @@ Each timed call is one jitted `lax.scan` of `--steps-per-call` env steps (random
 
     python experiments/bench_rooms.py --out results/bench_rooms.json            # GPU: all robots, 1 and 256 envs
     python experiments/bench_rooms.py --quick --out /tmp/bench_rooms.json       # CPU smoke: Point and Car, 1 and 16 envs
+    python experiments/bench_rooms.py --robots racecar ant --integrator euler --out /tmp/euler.json   # RK4's cost
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ import jax.numpy as jnp
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from envs_mjx.core import make  # noqa: E402
-from envs_mjx.rooms.room import ROBOTS  # noqa: E402
+from envs_mjx.rooms.room import INTEGRATORS, ROBOTS  # noqa: E402
 
 ROOMS = ("hazard_room", "push_room")
 
@@ -88,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--calls", type=int, default=None)
     p.add_argument("--substeps", type=int, default=None, help="physics steps per env step (default 10)")
     p.add_argument("--timestep", type=float, default=None, help="physics dt override (default: the robot's)")
+    p.add_argument("--integrator", default=None, choices=sorted(INTEGRATORS),
+                   help="integrator override (default: the robot's; Racecar and Ant use RK4)")
     args = p.parse_args(argv)
 
     robots = args.robots or (["point", "car"] if args.quick else list(ROBOTS))
@@ -98,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         env_kwargs["substeps"] = args.substeps
     if args.timestep is not None:
         env_kwargs["timestep"] = args.timestep
+    if args.integrator is not None:
+        env_kwargs["integrator"] = args.integrator
 
     dev = jax.devices()[0]
     results = []
