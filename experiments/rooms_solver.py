@@ -6,7 +6,7 @@ on a GPU each iteration is a round of small kernels plus a device-to-host check 
 condition, so a contact-rich robot that needs many iterations pays for every one of them; MJX users
 (MuJoCo Playground, LocoMuJoCo) cap them at a few. This script measures, per robot and setting:
 
-- the time of one env step (10 physics steps; one env, jitted scan of random actions);
+- the time of one env step (10 physics steps; one env), timed as experiments/bench_rooms.py times it;
 - the solver iterations actually used (MJX's `solver_niter`, mean over the physics steps);
 - fidelity against the reference setting (MuJoCo's defaults) on the *same* random action sequences:
   the agent's mean displacement per env step and its final distance from the start (what coverage
@@ -24,7 +24,6 @@ import argparse
 import json
 import os
 import sys
-import time
 from typing import Any
 
 import jax
@@ -32,10 +31,12 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
+from envs_mjx.core import make
 from envs_mjx.rooms.room import INTEGRATORS, ROBOTS, Room
+from experiments import bench_rooms
 
 
-def _rollout_fn(env: Room, steps: int):
+def _rollout_fn(env: Room):
     """(state, actions [steps, nu]) -> (final state, xy [steps, 2], mean solver iterations)."""
 
     def one(state, action):
@@ -56,26 +57,17 @@ def _rollout_fn(env: Room, steps: int):
     return rollout
 
 
-def _timed_step_fn(env: Room, steps: int):
-    """A jitted scan of `steps` real env steps (what training runs), for the timing."""
-
-    @jax.jit
-    def run(state, actions):
-        state, _ = jax.lax.scan(lambda s, a: (env.step(s, a), None), state, actions)
-        return state
-
-    return run
-
-
 def study(robot: str, settings: list[tuple[int, int, str | None]], episodes: int, steps: int, calls: int,
           push: bool = False) -> list[dict[str, Any]]:
     """One row per setting; the first setting is the fidelity reference."""
     key = jax.random.PRNGKey(0)
     rows, ref = [], None
+    env_name = f"{'push' if push else 'hazard'}_room_{robot}"
     for it, ls, integrator in settings:
-        env = Room(robot, push=push, solver_iterations=it, ls_iterations=ls, integrator=integrator)
+        kwargs = {"solver_iterations": it, "ls_iterations": ls, **({"integrator": integrator} if integrator else {})}
+        env = make(env_name, **kwargs)
         acts = jax.random.uniform(key, (episodes, steps, env.action_size), minval=-1.0, maxval=1.0)
-        rollout = _rollout_fn(env, steps)
+        rollout = _rollout_fn(env)
         xys, niters, finite = [], [], True
         for e in range(episodes):
             final, xy, niter = rollout(env.reset(key), acts[e])
@@ -85,16 +77,9 @@ def study(robot: str, settings: list[tuple[int, int, str | None]], episodes: int
         xy = np.stack(xys)  # [episodes, steps, 2]
         start = np.asarray(env.reset(key).info["pos"])
         disp = np.linalg.norm(np.diff(np.concatenate([np.broadcast_to(start, (episodes, 1, 2)), xy], 1), axis=1), axis=-1)
-        run = _timed_step_fn(env, 10)
-        state = run(env.reset(key), acts[0, :10])
-        jax.block_until_ready(state.obs)
-        t0 = time.perf_counter()
-        for c in range(calls):
-            state = run(state, acts[0, 10 * (c % (steps // 10)):10 * (c % (steps // 10)) + 10])
-        jax.block_until_ready(state.obs)
-        ms = 1000 * (time.perf_counter() - t0) / (10 * calls)
+        ms = bench_rooms.bench_one(env_name, 1, 10, calls, kwargs)["ms_per_call"] / 10  # bench_rooms' own timing
         row = {
-            "env": f"{'push' if push else 'hazard'}_room_{robot}",
+            "env": env_name,
             "iterations": it, "ls_iterations": ls,
             "integrator": {int(v): k for k, v in INTEGRATORS.items()}[int(env.mj_model.opt.integrator)],
             "ms_per_env_step": round(ms, 3),
@@ -119,9 +104,10 @@ def _setting(text: str) -> tuple[int, int, str | None]:
     parts = text.split("/")
     try:
         it, ls = int(parts[0]), int(parts[1])
+        ok = len(parts) in (2, 3) and min(it, ls) >= 1 and (len(parts) == 2 or parts[2].lower() in INTEGRATORS)
     except (ValueError, IndexError):
-        it = ls = 0
-    if len(parts) not in (2, 3) or min(it, ls) < 1 or (len(parts) == 3 and parts[2].lower() not in INTEGRATORS):
+        ok = False
+    if not ok:
         raise ValueError(f"a setting is iterations/ls_iterations[/{'|'.join(INTEGRATORS)}] with positive "
                          f"integers, got {text!r}")
     return it, ls, (parts[2].lower() if len(parts) == 3 else None)
