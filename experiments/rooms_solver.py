@@ -6,7 +6,9 @@ on a GPU each iteration is a round of small kernels plus a device-to-host check 
 condition, so a contact-rich robot that needs many iterations pays for every one of them; MJX users
 (MuJoCo Playground, LocoMuJoCo) cap them at a few. This script measures, per robot and setting:
 
-- the time of one env step (10 physics steps; one env), timed as experiments/bench_rooms.py times it;
+- the time of one env step (10 physics steps; one env), timed as experiments/bench_rooms.py times it
+  (vmapped, as training steps envs: on CPU the caps cost 3-4x more there than in an un-vmapped step,
+  although the solve itself uses 0-1 iterations on every robot);
 - the solver iterations actually used (MJX's `solver_niter`, mean over the physics steps);
 - fidelity against the reference setting (MuJoCo's defaults) on the *same* random action sequences:
   the agent's mean displacement per env step and its final distance from the start (what coverage
