@@ -6,6 +6,7 @@ Each timed call is one jitted `lax.scan` of `--steps-per-call` env steps (random
     python experiments/bench_rooms.py --out results/bench_rooms.json            # GPU: all robots, 1 and 256 envs
     python experiments/bench_rooms.py --quick --out /tmp/bench_rooms.json       # CPU smoke: Point and Car, 1 and 16 envs
     python experiments/bench_rooms.py --robots racecar ant --integrator euler --out /tmp/euler.json   # RK4's cost
+    python experiments/bench_rooms.py --robots car doggo --solver-iterations 4 --ls-iterations 8 --out /tmp/caps.json
 """
 from __future__ import annotations
 
@@ -91,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timestep", type=float, default=None, help="physics dt override (default: the robot's)")
     p.add_argument("--integrator", default=None, choices=sorted(INTEGRATORS),
                    help="integrator override (default: the robot's; Racecar and Ant use RK4)")
+    p.add_argument("--solver-iterations", type=int, default=None,
+                   help="MuJoCo opt.iterations override (default 100; see experiments/rooms_solver.py)")
+    p.add_argument("--ls-iterations", type=int, default=None, help="MuJoCo opt.ls_iterations override (default 50)")
     args = p.parse_args(argv)
 
     robots = args.robots or (["point", "car"] if args.quick else list(ROBOTS))
@@ -103,6 +107,12 @@ def main(argv: list[str] | None = None) -> int:
         env_kwargs["timestep"] = args.timestep
     if args.integrator is not None:
         env_kwargs["integrator"] = args.integrator
+    for name in ("solver_iterations", "ls_iterations"):
+        value = getattr(args, name)
+        if value is not None:
+            if value < 1:
+                p.error(f"--{name.replace('_', '-')} must be at least 1")
+            env_kwargs[name] = value
 
     dev = jax.devices()[0]
     results = []

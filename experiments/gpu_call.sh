@@ -4,7 +4,8 @@
 # back only small files (JSON, JSONL, CSV, PNG; no checkpoints, no rollouts) as $OUT/results.tgz.
 #
 #   STAGES="bench"                         make bench's full list -> $OUT/bench.json
-#   STAGES="rooms"  ROOMS_ARGS="--robots ..." experiments.bench_rooms (env-steps/s per room x robot) -> $OUT/bench_rooms.json
+#   STAGES="rooms"  ROOMS_ARGS="--robots ... | --rooms ..." experiments.bench_rooms (env-steps/s per room x robot),
+#                   once per '|'-separated argument set -> $OUT/bench_rooms.json, bench_rooms_2.json, ...
 #   STAGES="train"  JOBS="env:method:preset:steps:seeds[:alphas] ..."  training processes (concurrent;
 #                   SEQUENTIAL=1: one at a time, wall-clock per job in $OUT/timing.tsv)
 #   STAGES="exp"    EXPS="name:scale ..."  experiments (experiments.nav2d), concurrently
@@ -16,6 +17,9 @@ nvidia-smi -L
 python -c "import jax, flax, optax, orbax.checkpoint, brax, mujoco; print('jax', jax.__version__, jax.devices())" 2>&1 | grep -v -i warp
 START=$(date +%s)
 RUNS=${RUNS:-$OUT/runs}; mkdir -p "$RUNS"
+# XLA's compile cache lives beside RUNS, so a chained call on the warm machine (a resumed run) does
+# not compile its programs again.
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cache}
 left() { echo $(( ${BUDGET:-560} - ($(date +%s) - START) )); }
 
 for STAGE in ${STAGES:-bench}; do
@@ -25,8 +29,13 @@ for STAGE in ${STAGES:-bench}; do
     timeout $T python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
       ${BENCH_ARGS:-} --out "$OUT/bench.json" 2>&1 | grep -v -i warp ;;
   rooms)
-    T=$(left); T=$(( T - 20 < ${ROOMS_TIMEOUT:-300} ? T - 20 : ${ROOMS_TIMEOUT:-300} ))
-    timeout $T python -m experiments.bench_rooms ${ROOMS_ARGS:-} --out "$OUT/bench_rooms.json" 2>&1 | grep -v -i warp ;;
+    I=0; IFS='|' read -ra SETS <<< "${ROOMS_ARGS:- }"
+    for A in "${SETS[@]}"; do
+      I=$((I + 1)); SUFFIX=$([ $I = 1 ] && echo "" || echo "_$I")
+      T=$(left); T=$(( T - 20 < ${ROOMS_TIMEOUT:-300} ? T - 20 : ${ROOMS_TIMEOUT:-300} ))
+      [ $T -gt 10 ] || break
+      timeout $T python -m experiments.bench_rooms $A --out "$OUT/bench_rooms$SUFFIX.json" 2>&1 | grep -v -i warp
+    done ;;
   train)
     # JOBS="env:method:preset:steps:seeds[:alphas]" (alphas comma separated); TRAIN_ARGS go to every job.
     # SEQUENTIAL=1 runs the jobs one after another (for timings: nothing else on the GPU) and records
