@@ -97,6 +97,9 @@ def cmd_train(a: Train) -> int:
         group = a.resume
     else:
         overrides = parse_overrides(a.set)
+        for key in ("seeds", "seed", "steps", "num_envs", "alphas"):  # these have their own flags
+            if key in overrides:
+                raise ConfigError(f"{key} has its own flag: pass --{key.replace('_', '-')}, not --set {key}=...")
         alphas = parse_floats(a.alphas, "alphas")
         if alphas is not None:
             overrides["alphas"] = alphas

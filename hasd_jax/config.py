@@ -122,6 +122,11 @@ class TrainConfig:
     eval_skills: int = 2000
     curve_skills: int = 0  # >0: after each chunk, roll out this many skills and log curve_coverage etc.
     integrator: str = ""  # MJX rooms: "" = the robot's own (Safety-Gymnasium's); euler | rk4 | implicitfast
+    # MJX rooms: MuJoCo's constraint-solver caps (opt.iterations / opt.ls_iterations); 0 = MuJoCo's
+    # 100 / 50. Under vmap MJX pays for the caps, not for the 0-1 iterations it uses, so 4 / 8 runs
+    # Car, Doggo, Racecar and Ant 2.7-3.6x faster (experiments/rooms_solver.py).
+    solver_iterations: int = 0
+    ls_iterations: int = 0
     sac: SACConfig = field(default_factory=SACConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
@@ -134,6 +139,17 @@ class TrainConfig:
     @property
     def scan_steps(self) -> int:
         return self.steps // self.num_envs
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """The physics overrides this config passes to `envs_mjx.make` (only the ones it sets)."""
+        kwargs: dict[str, Any] = {}
+        if self.integrator:
+            kwargs["integrator"] = self.integrator
+        if self.solver_iterations:
+            kwargs["solver_iterations"] = self.solver_iterations
+        if self.ls_iterations:
+            kwargs["ls_iterations"] = self.ls_iterations
+        return kwargs
 
     @property
     def run_alphas(self) -> tuple[float, ...]:
@@ -277,12 +293,17 @@ def validate(cfg: TrainConfig) -> None:
            f"curve_skills must be an integer >= 0, got {cfg.curve_skills!r}")
     _check(cfg.seed >= 0, f"seed must be >= 0, got {cfg.seed}")
     _check(cfg.steps >= cfg.num_envs, "steps must be at least num_envs")
+    is_room = cfg.env.startswith(("hazard_room", "push_room"))
     if cfg.integrator:
         from envs_mjx.rooms.room import INTEGRATORS
 
-        _check(cfg.env.startswith(("hazard_room", "push_room")),
-               f"integrator is an MJX room option; {cfg.env!r} has no integrator to set")
+        _check(is_room, f"integrator is an MJX room option; {cfg.env!r} has no integrator to set")
         _check(cfg.integrator in INTEGRATORS, f"unknown integrator {cfg.integrator!r}; choose from {', '.join(INTEGRATORS)}")
+    for name in ("solver_iterations", "ls_iterations"):
+        v = getattr(cfg, name)
+        _check(isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+               f"{name} must be an integer >= 0 (0 = MuJoCo's default), got {v!r}")
+        _check(v == 0 or is_room, f"{name} is an MJX room option; {cfg.env!r} has no constraint solver to set")
     _check(len(cfg.alphas) > 0, "alphas must not be empty")
     for a in tuple(cfg.alphas) + tuple(cfg.alpha_set):
         _check(math.isfinite(a), f"alpha must be finite, got {a}")

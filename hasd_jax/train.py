@@ -422,7 +422,7 @@ class Trainer:
 
 
 def make_trainer(cfg: TrainConfig) -> Trainer:
-    env = env_core.make(cfg.env, **({"integrator": cfg.integrator} if cfg.integrator else {}))
+    env = env_core.make(cfg.env, **cfg.env_kwargs())
     method = get_method(cfg.method)
     E = cfg.num_envs
     horizon = int(env.episode_length)

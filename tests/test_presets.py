@@ -45,3 +45,18 @@ def test_integrator_reaches_the_trainers_env_and_is_checked():
         validate(TrainConfig(env="hazard_room_ant", integrator="verlet"))
     with pytest.raises(ConfigError, match="no integrator to set"):
         validate(TrainConfig(env="nav2d", integrator="euler"))
+
+
+def test_solver_caps_reach_the_trainers_env_and_default_to_mujocos():
+    from hasd_jax.config import TrainConfig, validate
+    from hasd_jax.train import make_trainer
+
+    cfg = TrainConfig(env="hazard_room_car", method="lsd", steps=1000, num_envs=2, chunk=1000,
+                      solver_iterations=4, ls_iterations=8)
+    validate(cfg)
+    assert cfg.env_kwargs() == {"solver_iterations": 4, "ls_iterations": 8}
+    opt = make_trainer(cfg).env.mj_model.opt
+    assert (opt.iterations, opt.ls_iterations) == (4, 8)
+    default = make_trainer(TrainConfig(env="hazard_room_car", method="lsd", steps=1000, num_envs=2, chunk=1000))
+    assert (default.env.mj_model.opt.iterations, default.env.mj_model.opt.ls_iterations) == (100, 50)
+    assert TrainConfig().env_kwargs() == {}

@@ -137,6 +137,8 @@ BAD = [
     ({"curve_skills": -5}, "curve_skills must be an integer >= 0"),
     ({"integrator": "euler"}, "has no integrator to set"),
     ({"env": "hazard_room_ant", "integrator": "verlet"}, "unknown integrator 'verlet'"),
+    ({"solver_iterations": 4}, "no constraint solver to set"),
+    ({"env": "hazard_room_car", "ls_iterations": -1}, "ls_iterations must be an integer >= 0"),
     ({"sac.drop_per_net": 25}, "drop_per_net"),
     ({"sac.learning_starts": -1}, "learning_starts"),
     ({"feedback.selection": "greedy"}, "unknown query selection"),
@@ -168,3 +170,13 @@ def test_cli_parsers_reject_garbage():
     assert parse_floats("0, 0.5,1", "alphas") == (0.0, 0.5, 1.0)
     assert parse_overrides(("sac.hidden=(8,8)", "feedback.teacher=nav2d")) == {"sac.hidden": (8, 8),
                                                                                "feedback.teacher": "nav2d"}
+
+
+def test_set_of_a_flagged_field_is_one_error_line(tmp_path, capsys):
+    """`--set num_envs=2` used to reach make_config twice (a TypeError traceback); now one line, rc 2."""
+    from hasd_jax.cli import main
+
+    assert main(["train", "--set", "num_envs=2", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == "error: num_envs has its own flag: pass --num-envs, not --set num_envs=..."
+    assert not any(tmp_path.iterdir())
