@@ -65,12 +65,16 @@ for STAGE in ${STAGES:-bench}; do
       fi
     done
     for J in ${JOBS}; do [[ ${CODE[$J]} == pid:* ]] && { wait ${CODE[$J]#pid:}; CODE[$J]=$?; }; done
-    for J in ${JOBS}; do  # a run cut by its timeout is evaluated from its last checkpoint
+    # A run cut by its timeout is evaluated from its last checkpoint; the evals run concurrently, since
+    # one after another they outlasted stop 16's reserve (Push-Room's second group got none).
+    EFRAC=$(python -c "print(round(0.9/$(echo ${JOBS} | wc -w), 3))")
+    for J in ${JOBS}; do
       IFS=: read -r E M P S SEEDS ALPHAS <<< "$J"
-      LOG="$OUT/train_${E}_${M}_${P}.log"
-      [ "${CODE[$J]}" = 0 ] || timeout $(( $(left) - 5 )) python -m hasd_jax eval --run "$RUNS/$E/$M/$P" >> "$LOG" 2>&1
-      tail -n 4 "$LOG"
-    done ;;
+      [ "${CODE[$J]}" = 0 ] || XLA_PYTHON_CLIENT_MEM_FRACTION=$EFRAC timeout $(( $(left) - 5 )) \
+        python -m hasd_jax eval --run "$RUNS/$E/$M/$P" >> "$OUT/train_${E}_${M}_${P}.log" 2>&1 &
+    done
+    wait
+    for J in ${JOBS}; do IFS=: read -r E M P S SEEDS ALPHAS <<< "$J"; tail -n 4 "$OUT/train_${E}_${M}_${P}.log"; done ;;
   exp)
     N=$(echo ${EXPS} | wc -w); FRAC=$(python -c "print(round(0.9/$N, 3))")
     for X in ${EXPS}; do

@@ -483,7 +483,10 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
                         "steps": int(trained_steps), "configured_steps": cfg.steps})
         metrics["actions"] = "sampled" if sample_actions else "mean"
         evaluate.write_json(os.path.join(run_dir, eval_dir, "metrics.json"), metrics)
-        titles = [(f"{cfg.method} alpha={a:g}" if a is not None else f"{cfg.method}") for a, _ in parts]
+        # HaSD runs differ only by alpha, so the title names it (as the run name does)
+        run_alpha = r["alpha"] if cfg.method == "hasd" else None
+        titles = [f"{cfg.method} alpha={a:g}" if a is not None else
+                  f"{cfg.method} alpha={run_alpha:g}" if run_alpha is not None else cfg.method for a, _ in parts]
         box = [p["box_xy"] for _, p in parts] if "box_xy" in merged else None
         plots.skills_figure(os.path.join(run_dir, "plots", skills_png),
                             [(t, p["agent_xy"], p["z"]) for t, (_, p) in zip(titles, parts)], trainer.env.room, box)

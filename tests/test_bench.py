@@ -34,3 +34,22 @@ def test_rooms_solver_known_answer_and_bad_settings(tmp_path, capsys):
     assert same["mean_xy_gap_to_reference"] == 0.0 and same["displacement_ratio"] == 1.0
     assert rooms_solver.main(["--settings", "4/x", "--out", str(out)]) == 2
     assert "iterations/ls_iterations" in capsys.readouterr().err
+
+
+def test_rooms_solver_box_contact_counts_and_exact_line_search_cap(tmp_path, capsys):
+    """Point pushed into the box: native MuJoCo counts real solver work, and a line-search cap at or
+    above what the search needs leaves the agent's and the box's paths bit-identical (the cap only
+    removes no-op steps that vmap would otherwise compute)."""
+    from experiments import rooms_solver
+
+    out = tmp_path / "box.json"
+    rc = rooms_solver.main(["--robots", "point", "--push", "--near-box", "--action-bias", "0.5",
+                            "--settings", "100/50", "100/8", "--episodes", "1", "--steps", "30", "--calls", "1",
+                            "--out", str(out)])
+    assert rc == 0
+    ref, capped = json.loads(out.read_text())["rows"]
+    assert ref["box_path_length"] > 0.02  # the box moved: its contacts reached the solver
+    assert ref["native_solver_niter_max"] >= 1 and 1 <= ref["native_ls_evals_max"] <= 8
+    assert capped["mean_box_gap_to_reference"] == 0.0 and capped["mean_xy_gap_to_reference"] == 0.0
+    assert rooms_solver.main(["--near-box", "--out", str(out)]) == 2
+    assert "--near-box needs --push" in capsys.readouterr().err
