@@ -123,8 +123,8 @@ class TrainConfig:
     curve_skills: int = 0  # >0: after each chunk, roll out this many skills and log curve_coverage etc.
     integrator: str = ""  # MJX rooms: "" = the robot's own (Safety-Gymnasium's); euler | rk4 | implicitfast
     # MJX rooms: MuJoCo's constraint-solver caps (opt.iterations / opt.ls_iterations); 0 = MuJoCo's
-    # 100 / 50. Under vmap MJX pays for the caps, not for the 0-1 iterations it uses, so 4 / 8 runs
-    # Car, Doggo, Racecar and Ant 2.7-3.6x faster (experiments/rooms_solver.py).
+    # 100 / 50. The room presets set ls_iterations (ROOM_LS_ITERATIONS): under vmap the line search's
+    # cap, not its need, sets the cost (experiments/rooms_solver.py).
     solver_iterations: int = 0
     ls_iterations: int = 0
     sac: SACConfig = field(default_factory=SACConfig)
@@ -168,6 +168,13 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
 
+# Every room preset caps MJX's line search at 8 steps (MuJoCo's default is 50). Under vmap each of the
+# cap's steps is computed even after the search converges (a lax.cond turned select), so the cap, not
+# the need, sets the cost; on CPU 8 gives the same trajectories bit for bit as 50 on every robot and in
+# Push-Room's box contacts, 1.9-2.9x cheaper (README, "Room physics"). `--set ls_iterations=0` is MuJoCo's 50.
+ROOM_LS_ITERATIONS = 8
+
+
 def paper_preset(env: str) -> dict[str, Any]:
     """Appendix values: Nav2D or Safety-Gymnasium (rooms). Nav2D adds a learning curve of 500 skills
     per chunk (a GPU rolls them out in well under a second; the curve shows when a run is done); the
@@ -180,6 +187,7 @@ def paper_preset(env: str) -> dict[str, Any]:
     long = any(r in env for r in ("doggo", "ant"))
     return dict(
         steps=10_000_000 if long else 5_000_000, num_envs=1, chunk=50_000, eval_skills=1000,
+        ls_iterations=ROOM_LS_ITERATIONS,
         sac=SACConfig(hidden=(512, 512), critic_lr=1e-4, actor_lr=3e-5),
         skill=SkillConfig(phi_hidden=(512, 512), phi_lr=1e-4),
         feedback=FeedbackConfig(segment=50, queries=280, frequency=50_000, start=150_000, batch_size=256),
@@ -221,7 +229,7 @@ def quick_preset(env: str) -> dict[str, Any]:
                                 max_epochs=50),
     )
     if not env.startswith("nav2d"):
-        base.update(steps=40_000, eval_skills=64, chunk=10_000,
+        base.update(steps=40_000, eval_skills=64, chunk=10_000, ls_iterations=ROOM_LS_ITERATIONS,
                     feedback=FeedbackConfig(hidden=(128, 128), segment=50, queries=32, sessions=3,
                                             frequency=8_000, start=16_000, max_epochs=20))
     return base

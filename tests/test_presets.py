@@ -60,3 +60,13 @@ def test_solver_caps_reach_the_trainers_env_and_default_to_mujocos():
     default = make_trainer(TrainConfig(env="hazard_room_car", method="lsd", steps=1000, num_envs=2, chunk=1000))
     assert (default.env.mj_model.opt.iterations, default.env.mj_model.opt.ls_iterations) == (100, 50)
     assert TrainConfig().env_kwargs() == {}
+
+
+def test_room_presets_cap_the_line_search_and_zero_restores_mujocos():
+    from hasd_jax.config import ROOM_LS_ITERATIONS, make_config
+
+    for preset in ("quick", "paper", "fast"):
+        assert make_config("hazard_room_doggo", "hasd", preset).ls_iterations == ROOM_LS_ITERATIONS == 8
+        assert make_config("nav2d", "hasd", preset).env_kwargs() == {}
+    cfg = make_config("push_room_point", "lsd", "paper", ls_iterations=0)
+    assert cfg.env_kwargs() == {} and cfg.solver_iterations == 0
