@@ -171,7 +171,8 @@ class TrainConfig:
 # Every room preset caps MJX's line search at 8 steps (MuJoCo's default is 50). Under vmap each of the
 # cap's steps is computed even after the search converges (a lax.cond turned select), so the cap, not
 # the need, sets the cost; on CPU 8 gives the same trajectories bit for bit as 50 on every robot and in
-# Push-Room's box contacts, 1.9-2.9x cheaper (README, "Room physics"). `--set ls_iterations=0` is MuJoCo's 50.
+# a box pushed in Push-Room, and 1.75-3.1x cheaper except for Point in Hazard-Room, which has no contacts
+# (README, "Room physics"). `--set ls_iterations=0` is MuJoCo's 50.
 ROOM_LS_ITERATIONS = 8
 
 
