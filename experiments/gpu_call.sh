@@ -17,7 +17,7 @@ nvidia-smi -L
 python -c "import jax, flax, optax, orbax.checkpoint, brax, mujoco; print('jax', jax.__version__, jax.devices())" 2>&1 | grep -v -i warp
 START=$(date +%s)
 RUNS=${RUNS:-$OUT/runs}; mkdir -p "$RUNS"
-# XLA's compile cache lives beside RUNS, so a chained call on the warm machine (a resumed run) does
+# XLA's compile cache lives under runs/ (git-ignored), so a chained call on the warm machine (a resumed run) does
 # not compile its programs again.
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cache}
 left() { echo $(( ${BUDGET:-560} - ($(date +%s) - START) )); }
