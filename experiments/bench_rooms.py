@@ -1,12 +1,15 @@
 """Benchmark: env-steps/s of Hazard-Room and Push-Room per robot, 1 env and a batch of envs.
 
 Each timed call is one jitted `lax.scan` of `--steps-per-call` env steps (random actions) over
-`vmap`ped envs; compile time is reported apart. Prints a table and writes JSON to `--out`.
+`vmap`ped envs; compile time is reported apart. Prints a table and writes JSON to `--out`. The
+physics is what training steps: the robot's own integrator and the room presets' line-search cap of
+8 (`hasd_jax.config.ROOM_LS_ITERATIONS`); `--ls-iterations 50` is MuJoCo's default, which the rows
+before stop 16 used.
 
     python experiments/bench_rooms.py --out results/bench_rooms.json            # GPU: all robots, 1 and 256 envs
     python experiments/bench_rooms.py --quick --out /tmp/bench_rooms.json       # CPU smoke: Point and Car, 1 and 16 envs
     python experiments/bench_rooms.py --robots racecar ant --integrator euler --out /tmp/euler.json   # RK4's cost
-    python experiments/bench_rooms.py --robots car doggo --solver-iterations 4 --ls-iterations 8 --out /tmp/caps.json
+    python experiments/bench_rooms.py --robots car doggo --ls-iterations 50 --out /tmp/mujoco_default.json   # the cap's saving
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 from envs_mjx.core import make  # noqa: E402
 from envs_mjx.rooms.room import INTEGRATORS, ROBOTS  # noqa: E402
+from hasd_jax.config import ROOM_LS_ITERATIONS  # noqa: E402
 
 ROOMS = ("hazard_room", "push_room")
 
@@ -94,7 +98,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="integrator override (default: the robot's; Racecar and Ant use RK4)")
     p.add_argument("--solver-iterations", type=int, default=None,
                    help="MuJoCo opt.iterations override (default 100; see experiments/rooms_solver.py)")
-    p.add_argument("--ls-iterations", type=int, default=None, help="MuJoCo opt.ls_iterations override (default 50)")
+    p.add_argument("--ls-iterations", type=int, default=ROOM_LS_ITERATIONS,
+                   help=f"MuJoCo opt.ls_iterations (default {ROOM_LS_ITERATIONS}, the room presets' cap; "
+                        "50 is MuJoCo's own, which rows before stop 16 used)")
     args = p.parse_args(argv)
 
     robots = args.robots or (["point", "car"] if args.quick else list(ROBOTS))

@@ -13,6 +13,7 @@ def test_bench_rooms_writes_a_finite_row(tmp_path):
     assert rc == 0
     d = json.loads(out.read_text())
     assert d["command"].startswith("python -m experiments.bench_rooms --robots point")
+    assert d["env_kwargs"] == {"ls_iterations": 8}  # the physics training steps (the presets' cap)
     (row,) = d["results"]
     assert row["env"] == "hazard_room_point" and row["num_envs"] == 2 and row["finite"]
     assert row["substeps"] == 10 and row["env_steps_per_s"] > 0
