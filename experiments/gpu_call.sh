@@ -42,7 +42,8 @@ for STAGE in ${STAGES:-bench}; do
     # each job's wall-clock (train + eval) in $OUT/timing.tsv.
     # A group that already has checkpoints under $RUNS is resumed (RUNS=runs/gpu, an ignored folder
     # that a warm machine keeps between calls, so chained calls continue one long run).
-    N=$(echo ${JOBS} | wc -w); [ -n "${SEQUENTIAL:-}" ] && N=1; FRAC=$(python -c "print(round(0.9/$N, 3))")
+    NJOBS=$(echo ${JOBS} | wc -w); N=$NJOBS; [ -n "${SEQUENTIAL:-}" ] && N=1
+    FRAC=$(python -c "print(round(0.9/$N, 3))"); EFRAC=$(python -c "print(round(0.9/$NJOBS, 3))")  # evals run side by side
     job() {  # the train command of one job: fresh, or --resume of its group
       IFS=: read -r E M P S SEEDS ALPHAS <<< "$1"
       if [ -d "$RUNS/$E/$M/$P/checkpoints" ]; then echo "--resume $RUNS/$E/$M/$P --no-progress"
@@ -67,7 +68,6 @@ for STAGE in ${STAGES:-bench}; do
     for J in ${JOBS}; do [[ ${CODE[$J]} == pid:* ]] && { wait ${CODE[$J]#pid:}; CODE[$J]=$?; }; done
     # A run cut by its timeout is evaluated from its last checkpoint; the evals run concurrently, since
     # one after another they outlasted stop 16's reserve (Push-Room's second group got none).
-    EFRAC=$(python -c "print(round(0.9/$(echo ${JOBS} | wc -w), 3))")
     for J in ${JOBS}; do
       IFS=: read -r E M P S SEEDS ALPHAS <<< "$J"
       [ "${CODE[$J]}" = 0 ] || XLA_PYTHON_CLIENT_MEM_FRACTION=$EFRAC timeout $(( $(left) - 5 )) \

@@ -81,12 +81,12 @@ def native_solver_stats(env: Room, qpos: np.ndarray, actions: np.ndarray) -> dic
     try:
         d = mujoco.MjData(m)
         niters, evals = [], []
-        for episode in actions:
+        for episode in np.asarray(env.ctrl(jnp.asarray(actions))):  # ctrl of every step, mapped at once
             mujoco.mj_resetData(m, d)
             d.qpos[:] = qpos
             mujoco.mj_forward(m, d)
-            for action in episode:
-                d.ctrl[:] = np.asarray(env.ctrl(jnp.asarray(action)))
+            for ctrl in episode:
+                d.ctrl[:] = ctrl
                 for _ in range(env.substeps):
                     mujoco.mj_step(m, d)
                     n = int(d.solver_niter[0])

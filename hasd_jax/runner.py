@@ -485,8 +485,8 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         evaluate.write_json(os.path.join(run_dir, eval_dir, "metrics.json"), metrics)
         # HaSD runs differ only by alpha, so the title names it (as the run name does)
         run_alpha = r["alpha"] if cfg.method == "hasd" else None
-        titles = [f"{cfg.method} alpha={a:g}" if a is not None else
-                  f"{cfg.method} alpha={run_alpha:g}" if run_alpha is not None else cfg.method for a, _ in parts]
+        shown = [a if a is not None else run_alpha for a, _ in parts]
+        titles = [cfg.method if a is None else f"{cfg.method} alpha={a:g}" for a in shown]
         box = [p["box_xy"] for _, p in parts] if "box_xy" in merged else None
         plots.skills_figure(os.path.join(run_dir, "plots", skills_png),
                             [(t, p["agent_xy"], p["z"]) for t, (_, p) in zip(titles, parts)], trainer.env.room, box)
