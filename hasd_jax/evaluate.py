@@ -44,6 +44,19 @@ def rollout_skills(trainer, actor_params, key: jax.Array, num: int, alpha: float
     return jax.device_get(rollout(actor_params, kr, z, a))
 
 
+# On CPU, skills roll out in vmapped batches of this many. jaxlib 0.10's CPU Cholesky (LAPACK potrf)
+# splits a large batch over the intra-op thread pool and waits for the pieces; MJX runs two of them
+# at once, and on a 2-thread pool both waiters hold the threads their pieces need. Doggo deadlocked
+# at 128 envs and ran at 96 on this project's 2-core machine (README, "Notes on fidelity").
+CPU_ROLLOUT_BATCH = 64
+
+
+def rollout_batch(num: int) -> int:
+    """The vmapped batch of an evaluation rollout: all `num` skills at once on an accelerator, chunks
+    of CPU_ROLLOUT_BATCH (run one after another inside the same program) on CPU."""
+    return min(num, CPU_ROLLOUT_BATCH) if jax.default_backend() == "cpu" else num
+
+
 def _rollout(trainer, actor_params, key, z, alpha, T, sample_actions: bool = False):
     env = trainer.env
 
@@ -74,7 +87,7 @@ def _rollout(trainer, actor_params, key, z, alpha, T, sample_actions: bool = Fal
         return res
 
     keys = jax.random.split(key, z.shape[0])
-    out = jax.vmap(one)(keys, z, alpha)
+    out = jax.lax.map(lambda args: one(*args), (keys, z, alpha), batch_size=rollout_batch(z.shape[0]))
     out["xy"] = out.get("box_xy", out["agent_xy"]) if trainer.env.room.coverage_key == "box" else out["agent_xy"]
     out["z"] = z
     out["alpha"] = alpha

@@ -68,3 +68,25 @@ def test_sampled_action_rollouts_differ_from_mean_and_repeat():
     np.testing.assert_array_equal(roll(sampled, k1), roll(sampled, k1))
     assert not np.allclose(roll(sampled, k1), roll(sampled, k2))
     assert not np.allclose(roll(sampled, k1), roll(mean, k1))
+
+
+def test_cpu_rollout_chunks_equal_one_batch(monkeypatch):
+    """CPU rollouts run in chunks of CPU_ROLLOUT_BATCH (jaxlib's batched CPU Cholesky deadlocks on a
+    2-thread pool at large batches); a remainder chunk included, they match one vmapped batch."""
+    import jax
+
+    from hasd_jax import tqc, train
+    from hasd_jax.config import make_config
+
+    cfg = make_config("nav2d", "lsd", "quick", **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16)})
+    trainer = train.make_trainer(cfg)
+    actor = tqc.init_sac(trainer.sac_m, jax.random.PRNGKey(0), trainer.policy_obs_dim, trainer.act_dim, 0.0).actor
+    assert evaluate.rollout_batch(1000) == (evaluate.CPU_ROLLOUT_BATCH if jax.default_backend() == "cpu" else 1000)
+    z = jax.random.normal(jax.random.PRNGKey(1), (11, cfg.skill.z_dim))
+    roll = lambda: evaluate.rollout_skills(trainer, actor, jax.random.PRNGKey(2), 11, z=z, rollout=evaluate.make_rollout(trainer))  # noqa: E731
+    monkeypatch.setattr(evaluate, "CPU_ROLLOUT_BATCH", 4)  # 4 + 4 + 3 on CPU
+    chunked = roll()
+    monkeypatch.setattr(evaluate, "CPU_ROLLOUT_BATCH", 11)
+    whole = roll()
+    for k in ("agent_xy", "gt_reward", "cost"):
+        np.testing.assert_allclose(chunked[k], whole[k], rtol=1e-5, atol=1e-6)
