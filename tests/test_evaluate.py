@@ -49,8 +49,8 @@ def test_corrupt_rollouts_file(tmp_path):
         evaluate.load_rollouts(str(p))
 
 
-def test_sampled_action_rollouts_differ_from_mean_and_repeat():
-    """Mean-action rollouts ignore the key's action noise; sampled ones follow it, reproducibly."""
+def _tiny_lsd():
+    """A Nav2D LSD trainer with 16-wide nets and its freshly initialised actor."""
     import jax
 
     from hasd_jax import tqc, train
@@ -59,6 +59,14 @@ def test_sampled_action_rollouts_differ_from_mean_and_repeat():
     cfg = make_config("nav2d", "lsd", "quick", **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16)})
     trainer = train.make_trainer(cfg)
     actor = tqc.init_sac(trainer.sac_m, jax.random.PRNGKey(0), trainer.policy_obs_dim, trainer.act_dim, 0.0).actor
+    return cfg, trainer, actor
+
+
+def test_sampled_action_rollouts_differ_from_mean_and_repeat():
+    """Mean-action rollouts ignore the key's action noise; sampled ones follow it, reproducibly."""
+    import jax
+
+    cfg, trainer, actor = _tiny_lsd()
     z = jax.random.normal(jax.random.PRNGKey(1), (8, cfg.skill.z_dim))
     mean = evaluate.make_rollout(trainer)
     sampled = evaluate.make_rollout(trainer, sample_actions=True)
@@ -75,12 +83,7 @@ def test_cpu_rollout_chunks_equal_one_batch(monkeypatch):
     2-thread pool at large batches); a remainder chunk included, they match one vmapped batch."""
     import jax
 
-    from hasd_jax import tqc, train
-    from hasd_jax.config import make_config
-
-    cfg = make_config("nav2d", "lsd", "quick", **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16)})
-    trainer = train.make_trainer(cfg)
-    actor = tqc.init_sac(trainer.sac_m, jax.random.PRNGKey(0), trainer.policy_obs_dim, trainer.act_dim, 0.0).actor
+    cfg, trainer, actor = _tiny_lsd()
     assert evaluate.rollout_batch(1000) == (evaluate.CPU_ROLLOUT_BATCH if jax.default_backend() == "cpu" else 1000)
     z = jax.random.normal(jax.random.PRNGKey(1), (11, cfg.skill.z_dim))
     roll = lambda: evaluate.rollout_skills(trainer, actor, jax.random.PRNGKey(2), 11, z=z, rollout=evaluate.make_rollout(trainer))  # noqa: E731
