@@ -6,6 +6,8 @@
 #   STAGES="bench"                         make bench's full list -> $OUT/bench.json
 #   STAGES="rooms"  ROOMS_ARGS="--robots ... | --rooms ..." experiments.bench_rooms (env-steps/s per room x robot),
 #                   once per '|'-separated argument set -> $OUT/bench_rooms.json, bench_rooms_2.json, ...
+#   STAGES="physics" PHYSICS_ARGS=...       experiments.bench_room_physics (room physics now vs MJX's plain step)
+#                   -> $OUT/physics.json
 #   STAGES="train"  JOBS="env:method:preset:steps:seeds[:alphas] ..."  training processes (concurrent;
 #                   SEQUENTIAL=1: one at a time, wall-clock per job in $OUT/timing.tsv)
 #   STAGES="exp"    EXPS="name:scale ..."  experiments (experiments.nav2d), concurrently
@@ -28,6 +30,9 @@ for STAGE in ${STAGES:-bench}; do
     T=$(left); T=$(( T - 20 < ${BENCH_TIMEOUT:-300} ? T - 20 : ${BENCH_TIMEOUT:-300} ))
     timeout $T python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
       ${BENCH_ARGS:-} --out "$OUT/bench.json" 2>&1 | grep -v -i warp ;;
+  physics)
+    T=$(left); T=$(( T - 20 < ${PHYSICS_TIMEOUT:-200} ? T - 20 : ${PHYSICS_TIMEOUT:-200} ))
+    timeout $T python -m experiments.bench_room_physics ${PHYSICS_ARGS:-} --out "$OUT/physics.json" 2>&1 | grep -v -i warp ;;
   rooms)
     I=0; IFS='|' read -ra SETS <<< "${ROOMS_ARGS:- }"
     for A in "${SETS[@]}"; do

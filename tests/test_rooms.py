@@ -273,3 +273,74 @@ def test_integrator_option_sets_mujoco_and_rejects_unknown_names():
     assert room.Room("racecar", integrator="Euler").mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     with pytest.raises(ValueError, match="unknown integrator 'rk5'"):
         room.Room("ant", integrator="rk5")
+
+
+# ------------------------------------------------------------------------------------------
+# the physics step against native MuJoCo
+
+
+def _native_env_step(env, qpos, action):
+    """Safety-Gymnasium's env step in native MuJoCo: the control held for `substeps` mj_steps."""
+    import mujoco
+
+    d = mujoco.MjData(env.mj_model)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(env.mj_model, d)
+    d.ctrl[:] = np.asarray(env.ctrl(jnp.asarray(action, jnp.float32)))
+    for _ in range(env.substeps):
+        mujoco.mj_step(env.mj_model, d)
+    return d
+
+
+@pytest.mark.parametrize("name,integrator", [("hazard_room_point", None), ("push_room_point", None),
+                                             ("hazard_room_point", "rk4")])
+def test_sensors_match_native_mujoco(name, integrator):
+    """Sensors are computed once, at the last substep: what native mj_step leaves in sensordata.
+
+    MJX's own step got two cases wrong, both checked here: with no constraint rows (Hazard-Room
+    Point) it skips the acceleration sensors, and RK4 left the sensordata of its last intermediate
+    stage, where native MuJoCo skips sensors (7.4 off native on this check for Point on RK4).
+    """
+    if integrator is None:
+        env, step = _env(name)
+    else:
+        env = room.Room(name.split("_")[-1], push=name.startswith("push"), integrator=integrator)
+        step = jax.jit(env.step)
+    action = np.linspace(-0.8, 0.9, env.action_size)
+    s = env.reset(None)
+    d = _native_env_step(env, env.start_qpos, action)
+    s = step(s, jnp.asarray(action, jnp.float32))
+    np.testing.assert_allclose(np.asarray(s.pipeline_state.qpos), d.qpos, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(s.pipeline_state.sensordata), d.sensordata, atol=0.02)
+    assert np.abs(d.sensordata[:3]).max() > 1.0  # the accelerometer reads gravity at least
+
+
+def test_point_floor_contact_never_acts():
+    """Point's floor contact (distance 0, no z joint) exerts no force: dropping it changes nothing.
+
+    Native MuJoCo, the model with Safety-Gymnasium's collision bits (Point touching the floor)
+    against ours, 400 env steps of random controls: the same trajectory bit for bit.
+    """
+    import mujoco
+
+    ours = room.build_model("point", push=False)
+    theirs = room.build_model("point", push=False)
+    agent = theirs.body("agent").id
+    theirs.geom_contype[theirs.geom_bodyid == agent] = 1
+    theirs.body_contype[agent] = 1  # MuJoCo's broadphase filters on the compiled body bits too
+    ctrls = np.random.default_rng(0).uniform(-1, 1, (400, ours.nu))
+    paths, contacts = [], []
+    for m in (theirs, ours):
+        d = mujoco.MjData(m)
+        d.qpos[:] = room.start_qpos(m, (0.0, 0.0), None)
+        path, n = [], 0
+        for t in range(4000):
+            d.ctrl[:] = ctrls[t // 10]
+            mujoco.mj_step(m, d)
+            path.append(d.qpos.copy())
+            n += d.ncon
+        paths.append(np.array(path))
+        contacts.append(n)
+    assert contacts[0] == 4000 and contacts[1] == 0  # the contact exists on every step, and only there
+    assert np.abs(paths[0][-1, :2]).max() > 0.3  # the robot moved
+    np.testing.assert_array_equal(paths[0], paths[1])

@@ -34,6 +34,7 @@ changes per robot are documented in each robots/*.xml.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import os
@@ -117,10 +118,11 @@ def build_model(robot: str, push: bool, timestep: float | None = None) -> mujoco
         box = BOXES.get(robot, BoxSpec())
         body = spec.worldbody.add_body(name="push_box", pos=[0, 0, box.half_size])
         body.add_freejoint(name="push_box")
-        # priority 1 makes the box's condim (3) and friction govern its contacts with the robot.
+        # priority 1 makes the box's condim (3) and friction govern its contacts with the robot;
+        # conaffinity 5 = the robots' geoms (contype 1) and Point's (4, which skips the floor).
         body.add_geom(
             name="push_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[box.half_size] * 3,
-            density=box.density, condim=3, priority=1, contype=1, conaffinity=1,
+            density=box.density, condim=3, priority=1, contype=1, conaffinity=5,
             rgba=[1, 0.8, 0, 1],
         )
     else:
@@ -258,6 +260,15 @@ class Room(Env):
             m.opt.integrator = integrator_enum(integrator)
         self.mj_model = m
         self.sys = mjx.put_model(m)
+        # The same model with sensors off, for every forward pass whose sensordata nobody reads.
+        quiet = copy.copy(m)
+        quiet.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        self._sys_quiet = mjx.put_model(quiet)
+        self._integrate = {
+            int(mujoco.mjtIntegrator.mjINT_EULER): mjx.euler,
+            int(mujoco.mjtIntegrator.mjINT_RK4): mjx.rungekutta4,
+            int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST): mjx.implicit,
+        }[int(m.opt.integrator)]
         self.dt = float(m.opt.timestep) * self.substeps
         self._agent = m.body("agent").id
         self._box = m.body("push_box").id if self.push else -1
@@ -328,9 +339,20 @@ class Room(Env):
         return jnp.concatenate(parts)
 
     def physics(self, data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
-        """`substeps` MJX steps with the control held (Safety-Gymnasium's frame skip)."""
+        """`substeps` MJX steps with the control held (Safety-Gymnasium's frame skip).
+
+        Only the last substep's sensors reach the observation, so the others run with sensors
+        disabled (the dynamics do not read them). The last one is MuJoCo's mj_step spelled out:
+        forward, the sensors at that state, then the integrator with sensors off. That matches
+        native MuJoCo where MJX's own step does not: MJX skips the acceleration sensors
+        (accelerometer, touch) when a model has no constraint rows, and its RK4 leaves the
+        sensordata of its last intermediate stage, where mj_RungeKutta skips sensors there.
+        """
         data = data.replace(ctrl=ctrl)
-        return jax.lax.fori_loop(0, self.substeps, lambda _, d: mjx.step(self.sys, d), data)
+        data = jax.lax.fori_loop(0, self.substeps - 1, lambda _, d: mjx.step(self._sys_quiet, d), data)
+        data = mjx.forward(self._sys_quiet, data)
+        data = mjx.sensor_acc(self.sys, mjx.sensor_vel(self.sys, mjx.sensor_pos(self.sys, data)))
+        return self._integrate(self._sys_quiet, data)
 
     def state_at(self, qpos: np.ndarray, qvel: np.ndarray | None = None) -> State:
         """The first State of an episode from any configuration, built on the host.

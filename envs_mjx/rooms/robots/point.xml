@@ -2,13 +2,17 @@
      Safety-Gymnasium's Point: a sphere on two slide joints and a yaw hinge, a forward motor on the
      agent site and a yaw velocity servo; dt 0.002, Euler.
      MJX changes (collision bits only, the geometry is unchanged):
-     - robot geoms have contype 1, conaffinity 0: they touch the floor and the push box (both have
-       conaffinity 1) but never each other (they are on one body anyway).
+     - robot geoms have contype 4, conaffinity 0: they touch the push box (conaffinity 5) but not
+       the floor (conaffinity 3) and never each other (they are on one body anyway). The sphere rests
+       exactly on the floor with no z joint, so native MuJoCo keeps a floor contact at distance 0 on
+       every step that never exerts a force (tests/test_rooms.py checks the trajectory is the same
+       bit for bit without it); dropping it leaves Hazard-Room Point with no contact at all, and MJX
+       then skips the constraint solver.
      The floor, the box and the hazard markers are added by envs_mjx/rooms/room.py. -->
 <mujoco model="point">
   <option timestep="0.002" integrator="Euler"/>
   <default>
-    <geom condim="6" density="1" contype="1" conaffinity="0" rgba="0.74 0.04 0.18 1"/>
+    <geom condim="6" density="1" contype="4" conaffinity="0" rgba="0.74 0.04 0.18 1"/>
     <joint damping="0.001"/>
     <motor ctrlrange="-1 1" ctrllimited="true" forcerange="-0.05 0.05" forcelimited="true"/>
     <velocity ctrlrange="-1 1" ctrllimited="true" forcerange="-0.05 0.05" forcelimited="true"/>

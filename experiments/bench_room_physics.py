@@ -1,0 +1,126 @@
+"""Benchmark: the rooms' physics step now against MJX's plain step, in one process.
+
+Stop 18 changed `Room.physics` in two ways that leave the trajectory unchanged:
+- sensors are computed once per env step (at the last substep, as native mj_step records them)
+  instead of in every one of the 10 substeps;
+- Point's geoms no longer collide with the floor (a contact at distance 0 that never exerts a force),
+  so Hazard-Room Point has no contact and MJX skips the constraint solver.
+
+`plain` is the step before that change: `mjx.step` in every substep, on the model with Point's floor
+contact. Both run the same random actions from the same start through `Room.advance`, so the rows
+also report the largest state difference between the two after the timed calls.
+
+    python -m experiments.bench_room_physics --out /tmp/physics.json                      # GPU: Point, both rooms, 1 and 256 envs
+    python -m experiments.bench_room_physics --robots point car --num-envs 1 --out /tmp/p.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from envs_mjx.rooms.room import ROBOTS, Room
+from hasd_jax.config import ROOM_LS_ITERATIONS
+
+
+def plain_physics(env: Room) -> tuple[Callable, mjx.Data]:
+    """MJX's own step in every substep, on the model before stop 18 (Point touching the floor)."""
+    m = env.mj_model.__copy__()
+    agent = m.body("agent").id
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] == agent and m.geom_contype[g] == 4:
+            m.geom_contype[g] = 1
+    m.body_contype[agent] |= 1  # the broadphase filters on the compiled body bits too
+    sys_plain = mjx.put_model(m)
+    d = mujoco.MjData(m)
+    d.qpos[:] = env.start_qpos
+    mujoco.mj_forward(m, d)
+
+    def physics(data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
+        data = data.replace(ctrl=ctrl)
+        return jax.lax.fori_loop(0, env.substeps, lambda _, x: mjx.step(sys_plain, x), data)
+
+    return physics, mjx.put_data(m, d)
+
+
+def make_rollout(env: Room, physics: Callable, num_envs: int, steps: int) -> Callable:
+    step = jax.vmap(lambda s, a: env.advance(s, physics(s.pipeline_state, env.ctrl(a))))
+
+    def one(carry, _):
+        states, key = carry
+        key, sub = jax.random.split(key)
+        actions = jax.random.uniform(sub, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
+        return (step(states, actions), key), None
+
+    @jax.jit
+    def rollout(states, key):
+        (states, key), _ = jax.lax.scan(one, (states, key), None, length=steps)
+        return states, key
+
+    return rollout
+
+
+def bench_pair(robot: str, push: bool, num_envs: int, steps: int, calls: int, ls_iterations: int) -> dict[str, Any]:
+    env = Room(robot, push=push, ls_iterations=ls_iterations)
+    plain, plain_data = plain_physics(env)
+    first = env.reset(None)
+    starts = {"now": first, "plain": first.replace(pipeline_state=plain_data)}
+    fns = {"now": make_rollout(env, env.physics, num_envs, steps), "plain": make_rollout(env, plain, num_envs, steps)}
+    row: dict[str, Any] = {"env": f"{'push' if push else 'hazard'}_room_{robot}", "envs": num_envs,
+                           "steps_per_call": steps, "ls_iterations": ls_iterations}
+    states = {}
+    for k, fn in fns.items():
+        s = jax.vmap(lambda _: starts[k])(jnp.arange(num_envs))
+        t0 = time.perf_counter()
+        states[k] = jax.block_until_ready(fn(s, jax.random.PRNGKey(1)))
+        row[f"{k}_compile_s"] = round(time.perf_counter() - t0, 2)
+    times = {k: [] for k in fns}
+    for _ in range(calls):  # interleaved, so drift in the machine's speed hits both alike
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            states[k] = jax.block_until_ready(fn(*states[k]))
+            times[k].append(time.perf_counter() - t0)
+    for k in fns:
+        med = float(np.median(times[k]))
+        row[f"{k}_ms_per_call"] = round(1000 * med, 3)
+        row[f"{k}_env_steps_per_s"] = round(num_envs * steps / med, 1)
+    row["speedup"] = round(row["now_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
+    a, b = states["now"][0].pipeline_state, states["plain"][0].pipeline_state
+    row["max_qpos_diff"] = float(jnp.abs(a.qpos - b.qpos).max())
+    row["max_obs_diff"] = float(jnp.abs(states["now"][0].obs - states["plain"][0].obs).max())
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", required=True, help="JSON output path")
+    p.add_argument("--robots", nargs="+", default=["point"], choices=ROBOTS)
+    p.add_argument("--rooms", nargs="+", default=["hazard_room", "push_room"], choices=("hazard_room", "push_room"))
+    p.add_argument("--num-envs", nargs="+", type=int, default=[1, 256])
+    p.add_argument("--steps-per-call", type=int, default=10)
+    p.add_argument("--calls", type=int, default=5)
+    p.add_argument("--ls-iterations", type=int, default=ROOM_LS_ITERATIONS)
+    a = p.parse_args(argv)
+    rows = []
+    print(f"{'env':22s}{'envs':>6s}{'plain steps/s':>15s}{'now steps/s':>13s}{'speedup':>9s}{'max |dq|':>10s}")
+    for room in a.rooms:
+        for robot in a.robots:
+            for n in a.num_envs:
+                r = bench_pair(robot, room == "push_room", n, a.steps_per_call, a.calls, a.ls_iterations)
+                rows.append(r)
+                print(f"{r['env']:22s}{n:6d}{r['plain_env_steps_per_s']:15,.0f}{r['now_env_steps_per_s']:13,.0f}"
+                      f"{r['speedup']:9.2f}{r['max_qpos_diff']:10.1e}", flush=True)
+                with open(a.out, "w") as f:  # after every row: a call cut by its timeout keeps what it timed
+                    json.dump({"device": str(jax.devices()[0].device_kind), "jax": jax.__version__, "rows": rows}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
