@@ -12,6 +12,7 @@ also report the largest state difference between the two after the timed calls.
 
     python -m experiments.bench_room_physics --out /tmp/physics.json                      # GPU: Point, both rooms, 1 and 256 envs
     python -m experiments.bench_room_physics --robots point car --num-envs 1 --out /tmp/p.json
+    python -m experiments.bench_room_physics --rooms hazard_room --num-envs 1 --unroll --out /tmp/u.json  # no while loop
 """
 from __future__ import annotations
 
@@ -67,12 +68,17 @@ def make_rollout(env: Room, physics: Callable, num_envs: int, steps: int) -> Cal
     return rollout
 
 
-def bench_pair(robot: str, push: bool, num_envs: int, steps: int, calls: int, ls_iterations: int) -> dict[str, Any]:
+def bench_pair(robot: str, push: bool, num_envs: int, steps: int, calls: int, ls_iterations: int,
+               unroll: bool = False) -> dict[str, Any]:
     env = Room(robot, push=push, ls_iterations=ls_iterations)
     plain, plain_data = plain_physics(env)
     first = env.reset(None)
     starts = {"now": first, "plain": first.replace(pipeline_state=plain_data)}
     fns = {"now": make_rollout(env, env.physics, num_envs, steps), "plain": make_rollout(env, plain, num_envs, steps)}
+    if unroll:  # the same physics with its substeps unrolled (no while loop)
+        unrolled = Room(robot, push=push, ls_iterations=ls_iterations, unroll_substeps=True)
+        starts["unrolled"] = first
+        fns["unrolled"] = make_rollout(unrolled, unrolled.physics, num_envs, steps)
     row: dict[str, Any] = {"env": f"{'push' if push else 'hazard'}_room_{robot}", "envs": num_envs,
                            "steps_per_call": steps, "ls_iterations": ls_iterations}
     states = {}
@@ -92,6 +98,8 @@ def bench_pair(robot: str, push: bool, num_envs: int, steps: int, calls: int, ls
         row[f"{k}_ms_per_call"] = round(1000 * med, 3)
         row[f"{k}_env_steps_per_s"] = round(num_envs * steps / med, 1)
     row["speedup"] = round(row["now_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
+    if unroll:
+        row["unrolled_speedup"] = round(row["unrolled_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
     a, b = states["now"][0].pipeline_state, states["plain"][0].pipeline_state
     row["max_qpos_diff"] = float(jnp.abs(a.qpos - b.qpos).max())
     row["max_obs_diff"] = float(jnp.abs(states["now"][0].obs - states["plain"][0].obs).max())
@@ -107,16 +115,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps-per-call", type=int, default=10)
     p.add_argument("--calls", type=int, default=5)
     p.add_argument("--ls-iterations", type=int, default=ROOM_LS_ITERATIONS)
+    p.add_argument("--unroll", action="store_true", help="also time the physics with its substeps unrolled")
     a = p.parse_args(argv)
     rows = []
     print(f"{'env':22s}{'envs':>6s}{'plain steps/s':>15s}{'now steps/s':>13s}{'speedup':>9s}{'max |dq|':>10s}")
     for room in a.rooms:
         for robot in a.robots:
             for n in a.num_envs:
-                r = bench_pair(robot, room == "push_room", n, a.steps_per_call, a.calls, a.ls_iterations)
+                r = bench_pair(robot, room == "push_room", n, a.steps_per_call, a.calls, a.ls_iterations, a.unroll)
                 rows.append(r)
                 print(f"{r['env']:22s}{n:6d}{r['plain_env_steps_per_s']:15,.0f}{r['now_env_steps_per_s']:13,.0f}"
-                      f"{r['speedup']:9.2f}{r['max_qpos_diff']:10.1e}", flush=True)
+                      f"{r['speedup']:9.2f}{r['max_qpos_diff']:10.1e}"
+                      + (f"  unrolled {r['unrolled_speedup']:.2f}x" if a.unroll else ""), flush=True)
                 with open(a.out, "w") as f:  # after every row: a call cut by its timeout keeps what it timed
                     json.dump({"device": str(jax.devices()[0].device_kind), "jax": jax.__version__, "rows": rows}, f, indent=1)
     return 0

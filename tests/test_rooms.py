@@ -344,3 +344,13 @@ def test_point_floor_contact_never_acts():
     assert contacts[0] == 4000 and contacts[1] == 0  # the contact exists on every step, and only there
     assert np.abs(paths[0][-1, :2]).max() > 0.3  # the robot moved
     np.testing.assert_array_equal(paths[0], paths[1])
+
+
+def test_unrolled_substeps_equal_the_loop():
+    """`unroll_substeps` (a GPU speed option) changes the program, not the physics."""
+    env, step = _env("hazard_room_point")
+    unrolled = room.Room("point", unroll_substeps=True)
+    action = jnp.asarray([0.7, -0.4], jnp.float32)
+    a, b = step(env.reset(None), action), jax.jit(unrolled.step)(unrolled.reset(None), action)
+    np.testing.assert_allclose(np.asarray(a.pipeline_state.qpos), np.asarray(b.pipeline_state.qpos), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(a.obs), np.asarray(b.obs), atol=1e-5)

@@ -245,8 +245,12 @@ class Room(Env):
         solver_iterations: int | None = None,
         ls_iterations: int | None = None,
         integrator: str | None = None,
+        unroll_substeps: bool = False,
     ):
         self.robot = robot
+        # Unrolled, the substeps are one straight program instead of a while loop, whose every
+        # iteration a GPU ends with a device-to-host sync; it compiles about substeps times longer.
+        self.unroll_substeps = bool(unroll_substeps)
         self.push = bool(push)
         self.substeps = int(substeps)
         self.episode_length = int(episode_length or (400 if push else 200))
@@ -354,7 +358,8 @@ class Room(Env):
             return self._integrate(self._sys_quiet, fwd), fwd
 
         data = data.replace(ctrl=ctrl)
-        data, fwd = jax.lax.fori_loop(0, self.substeps, substep, (data, data))
+        data, fwd = jax.lax.fori_loop(0, self.substeps, substep, (data, data),
+                                      unroll=self.substeps if self.unroll_substeps else 1)
         fwd = mjx.sensor_acc(self.sys, mjx.sensor_vel(self.sys, mjx.sensor_pos(self.sys, fwd)))
         return data.replace(sensordata=fwd.sensordata)
 
