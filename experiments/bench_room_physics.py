@@ -28,6 +28,7 @@ import numpy as np
 from mujoco import mjx
 
 from envs_mjx.rooms.room import ROBOTS, Room
+from experiments import bench_rooms
 from hasd_jax.config import ROOM_LS_ITERATIONS
 
 
@@ -52,20 +53,9 @@ def plain_physics(env: Room) -> tuple[Callable, mjx.Data]:
 
 
 def make_rollout(env: Room, physics: Callable, num_envs: int, steps: int) -> Callable:
-    step = jax.vmap(lambda s, a: env.advance(s, physics(s.pipeline_state, env.ctrl(a))))
-
-    def one(carry, _):
-        states, key = carry
-        key, sub = jax.random.split(key)
-        actions = jax.random.uniform(sub, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
-        return (step(states, actions), key), None
-
-    @jax.jit
-    def rollout(states, key):
-        (states, key), _ = jax.lax.scan(one, (states, key), None, length=steps)
-        return states, key
-
-    return rollout
+    """bench_rooms' rollout with the env step built on `physics`."""
+    return bench_rooms.make_rollout(
+        env, num_envs, steps, lambda s, a: env.advance(s, physics(s.pipeline_state, env.ctrl(a))))
 
 
 def bench_pair(robot: str, push: bool, num_envs: int, steps: int, calls: int, ls_iterations: int,

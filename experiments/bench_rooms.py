@@ -32,9 +32,10 @@ from hasd_jax.config import ROOM_LS_ITERATIONS  # noqa: E402
 ROOMS = ("hazard_room", "push_room")
 
 
-def make_rollout(env, num_envs: int, steps: int):
-    """A jitted (states, key) -> (states, key) running `steps` vmapped env steps."""
-    step = jax.vmap(env.step)
+def make_rollout(env, num_envs: int, steps: int, step_fn=None):
+    """A jitted (states, key) -> (states, key) running `steps` vmapped env steps (of `step_fn`,
+    default `env.step`)."""
+    step = jax.vmap(step_fn or env.step)
 
     def one(carry, _):
         states, key = carry

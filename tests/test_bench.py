@@ -3,7 +3,7 @@ fidelity columns give the known answer for a setting equal to the reference (spe
 and live in results/bench/, never in a test)."""
 import json
 
-from experiments import bench_rooms
+from experiments import bench_room_physics, bench_rooms
 
 
 def test_bench_rooms_writes_a_finite_row(tmp_path):
@@ -19,6 +19,19 @@ def test_bench_rooms_writes_a_finite_row(tmp_path):
     assert row["substeps"] == 10 and row["env_steps_per_s"] > 0
     # env-steps/s counts every env of the batch: 2 envs x 3 steps x 1 call over the timed seconds
     assert abs(row["env_steps_per_s"] - 6 / row["run_s"]) / row["env_steps_per_s"] < 0.05
+
+
+def test_bench_room_physics_pairs_identical_trajectories(tmp_path):
+    """The two physics steps it times follow one trajectory (Hazard-Room Point: bit for bit)."""
+    out = tmp_path / "physics.json"
+    rc = bench_room_physics.main(["--rooms", "hazard_room", "--num-envs", "2", "--calls", "1",
+                                  "--steps-per-call", "3", "--out", str(out)])
+    assert rc == 0
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["env"] == "hazard_room_point" and row["envs"] == 2 and row["ls_iterations"] == 8
+    assert row["max_qpos_diff"] == 0.0 and row["max_obs_diff"] < 1e-5
+    assert row["now_env_steps_per_s"] > 0 and row["plain_env_steps_per_s"] > 0
+    assert row["speedup"] == round(row["now_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
 
 
 def test_rooms_solver_known_answer_and_bad_settings(tmp_path, capsys):
