@@ -299,7 +299,8 @@ def test_sensors_match_native_mujoco(name, integrator):
 
     MJX's own step got two cases wrong, both checked here: with no constraint rows (Hazard-Room
     Point) it skips the acceleration sensors, and RK4 left the sensordata of its last intermediate
-    stage, where native MuJoCo skips sensors (7.4 off native on this check for Point on RK4).
+    stage, where native MuJoCo skips sensors (0.31 off native on this check for Point on RK4 with
+    its old floor contact; 7.4 without it, the accelerometer then not computed at all).
     """
     if integrator is None:
         env, step = _env(name)
