@@ -32,14 +32,21 @@ from experiments import bench_rooms
 from hasd_jax.config import ROOM_LS_ITERATIONS
 
 
+def with_point_floor_contact(model: mujoco.MjModel) -> mujoco.MjModel:
+    """A copy of a room model with Point's geoms touching the floor again (contype 4 -> 1), as
+    before stop 18; other robots' models come back unchanged."""
+    m = model.__copy__()
+    agent = m.body("agent").id
+    point_geoms = (m.geom_bodyid == agent) & (m.geom_contype == 4)
+    if point_geoms.any():
+        m.geom_contype[point_geoms] = 1
+        m.body_contype[agent] |= 1  # MuJoCo's broadphase filters on the compiled body bits too
+    return m
+
+
 def plain_physics(env: Room) -> tuple[Callable, mjx.Data]:
     """MJX's own step in every substep, on the model before stop 18 (Point touching the floor)."""
-    m = env.mj_model.__copy__()
-    agent = m.body("agent").id
-    for g in range(m.ngeom):
-        if m.geom_bodyid[g] == agent and m.geom_contype[g] == 4:
-            m.geom_contype[g] = 1
-    m.body_contype[agent] |= 1  # the broadphase filters on the compiled body bits too
+    m = with_point_floor_contact(env.mj_model)
     sys_plain = mjx.put_model(m)
     d = mujoco.MjData(m)
     d.qpos[:] = env.start_qpos

@@ -23,21 +23,22 @@ RUNS=${RUNS:-$OUT/runs}; mkdir -p "$RUNS"
 # not compile its programs again.
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cache}
 left() { echo $(( ${BUDGET:-560} - ($(date +%s) - START) )); }
+capped() { local T=$(left); echo $(( T - 20 < $1 ? T - 20 : $1 )); }  # a stage's timeout: $1, or what the budget leaves
 
 for STAGE in ${STAGES:-bench}; do
   case $STAGE in
   bench)
-    T=$(left); T=$(( T - 20 < ${BENCH_TIMEOUT:-300} ? T - 20 : ${BENCH_TIMEOUT:-300} ))
+    T=$(capped ${BENCH_TIMEOUT:-300})
     timeout $T python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
       ${BENCH_ARGS:-} --out "$OUT/bench.json" 2>&1 | grep -v -i warp ;;
   physics)
-    T=$(left); T=$(( T - 20 < ${PHYSICS_TIMEOUT:-200} ? T - 20 : ${PHYSICS_TIMEOUT:-200} ))
+    T=$(capped ${PHYSICS_TIMEOUT:-200})
     timeout $T python -m experiments.bench_room_physics ${PHYSICS_ARGS:-} --out "$OUT/physics.json" 2>&1 | grep -v -i warp ;;
   rooms)
     I=0; IFS='|' read -ra SETS <<< "${ROOMS_ARGS:- }"
     for A in "${SETS[@]}"; do
       I=$((I + 1)); SUFFIX=$([ $I = 1 ] && echo "" || echo "_$I")
-      T=$(left); T=$(( T - 20 < ${ROOMS_TIMEOUT:-300} ? T - 20 : ${ROOMS_TIMEOUT:-300} ))
+      T=$(capped ${ROOMS_TIMEOUT:-300})
       [ $T -gt 10 ] || break
       timeout $T python -m experiments.bench_rooms $A --out "$OUT/bench_rooms$SUFFIX.json" 2>&1 | grep -v -i warp
     done ;;

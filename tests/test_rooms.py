@@ -324,11 +324,10 @@ def test_point_floor_contact_never_acts():
     """
     import mujoco
 
+    from experiments.bench_room_physics import with_point_floor_contact
+
     ours = room.build_model("point", push=False)
-    theirs = room.build_model("point", push=False)
-    agent = theirs.body("agent").id
-    theirs.geom_contype[theirs.geom_bodyid == agent] = 1
-    theirs.body_contype[agent] = 1  # MuJoCo's broadphase filters on the compiled body bits too
+    theirs = with_point_floor_contact(ours)
     ctrls = np.random.default_rng(0).uniform(-1, 1, (400, ours.nu))
     paths, contacts = [], []
     for m in (theirs, ours):
