@@ -120,11 +120,12 @@ ROW_KINDS = ("paper", "per-step", "fast", "rooms-paper", "rooms-256", "rooms-fas
 
 
 def main(runs: list[int] = (1, 5, 25, 125), steps: int = 1500, out: str | None = None, method: str = "hasd",
-         rooms: bool = True, fast: bool = True, per_step: bool = True, only: tuple[str, ...] = ()) -> list[dict]:
+         rooms: bool = True, fast: bool = True, per_step: bool = True, only: tuple[str, ...] = (),
+         overrides: dict | None = None) -> list[dict]:
     """Every row in one process; the JSON is rewritten after each row, so a cut run keeps its rows.
 
     `only` keeps the rows of those kinds (ROW_KINDS), in the usual order: a short GPU call can time
-    the rows it needs first."""
+    the rows it needs first. `overrides` (config keys, as `--set`) go to every kept row's config."""
     rows, ceilings = [], {}
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}", flush=True)
     plan = [("paper", "nav2d", r, steps, "paper", {}) for r in runs]
@@ -141,8 +142,8 @@ def main(runs: list[int] = (1, 5, 25, 125), steps: int = 1500, out: str | None =
     if unknown:
         raise SystemExit(f"bench: unknown row kind {sorted(unknown)[0]!r}; choose from {', '.join(ROW_KINDS)}")
     plan = [p for p in plan if not only or p[0] in only]
-    for _, env, r, n, preset, kw in plan:
-        rows.append(bench_row(env, method, r, n, preset, ceilings, **kw))
+    for kind, env, r, n, preset, kw in plan:
+        rows.append({"kind": kind, **bench_row(env, method, r, n, preset, ceilings, **kw, **(overrides or {}))})
         if out:
             os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
             with open(out, "w") as f:
@@ -161,6 +162,10 @@ if __name__ == "__main__":
     p.add_argument("--no-fast", action="store_true")
     p.add_argument("--no-per-step", action="store_true")
     p.add_argument("--only", default="", help=f"comma-separated row kinds to keep: {', '.join(ROW_KINDS)}")
+    p.add_argument("--set", nargs="*", default=(), metavar="KEY=VALUE",
+                   help="config overrides for every row, as train's --set (e.g. unroll_substeps=True)")
     a = p.parse_args()
+    from hasd_jax.cli import parse_overrides
+
     main([int(x) for x in a.runs.split(",")], a.steps, a.out, a.method, not a.no_rooms, not a.no_fast,
-         not a.no_per_step, tuple(k for k in a.only.split(",") if k))
+         not a.no_per_step, tuple(k for k in a.only.split(",") if k), parse_overrides(tuple(a.set)))

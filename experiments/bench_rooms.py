@@ -1,7 +1,9 @@
 """Benchmark: env-steps/s of Hazard-Room and Push-Room per robot, 1 env and a batch of envs.
 
 Each timed call is one jitted `lax.scan` of `--steps-per-call` env steps (random actions) over
-`vmap`ped envs; compile time is reported apart. Prints a table and writes JSON to `--out`. The
+`vmap`ped envs, after one warm-up call; compile time (XLA's, of the lowered program) is reported
+apart. `--compile-workers 4` compiles the rows side by side first: on a GPU the slow robots take a
+minute each to compile and seconds to time. Prints a table and writes JSON to `--out`. The
 physics is what training steps: the robot's own integrator and the room presets' line-search cap of
 8 (`hasd_jax.config.ROOM_LS_ITERATIONS`); `--ls-iterations 50` is MuJoCo's default, which the rows
 before stop 16 used.
@@ -51,21 +53,31 @@ def make_rollout(env, num_envs: int, steps: int, step_fn=None):
     return rollout
 
 
-def bench_one(name: str, num_envs: int, steps: int, calls: int, env_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """Compile once, then time `calls` calls; env-steps/s counts every env of the batch."""
+def prepare(name: str, num_envs: int, steps: int, env_kwargs: dict[str, Any]):
+    """(env, first states, jitted rollout) of one row; nothing compiled yet."""
     env = make(name, **env_kwargs)
     states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), num_envs))
-    rollout = make_rollout(env, num_envs, steps)
-    key = jax.random.PRNGKey(1)
+    return env, states, make_rollout(env, num_envs, steps)
+
+
+def compile_row(row) -> tuple[Any, float]:
+    """XLA-compile one prepared row; (executable, seconds). Threads may run these side by side:
+    XLA compiles outside the GIL, and the slow robots take a minute each."""
+    _, states, rollout = row
     t0 = time.perf_counter()
-    states, key = rollout(states, key)
-    jax.block_until_ready(states.obs)
-    compile_s = time.perf_counter() - t0
-    states, key = rollout(states, key)  # the carry is now jit output (committed): no second compile
+    compiled = rollout.lower(states, jax.random.PRNGKey(1)).compile()
+    return compiled, time.perf_counter() - t0
+
+
+def time_row(name: str, num_envs: int, steps: int, calls: int, row, compiled, compile_s: float) -> dict[str, Any]:
+    """One warm-up call, then `calls` timed calls; env-steps/s counts every env of the batch."""
+    env, states, _ = row
+    key = jax.random.PRNGKey(1)
+    states, key = compiled(states, key)
     jax.block_until_ready(states.obs)
     t0 = time.perf_counter()
     for _ in range(calls):
-        states, key = rollout(states, key)
+        states, key = compiled(states, key)
     jax.block_until_ready(states.obs)
     run_s = time.perf_counter() - t0
     finite = bool(jnp.isfinite(states.obs).all())
@@ -84,6 +96,13 @@ def bench_one(name: str, num_envs: int, steps: int, calls: int, env_kwargs: dict
     }
 
 
+def bench_one(name: str, num_envs: int, steps: int, calls: int, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Compile one row, then time it."""
+    row = prepare(name, num_envs, steps, env_kwargs)
+    compiled, compile_s = compile_row(row)
+    return time_row(name, num_envs, steps, calls, row, compiled, compile_s)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, help="JSON output path")
@@ -99,6 +118,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="integrator override (default: the robot's; Racecar and Ant use RK4)")
     p.add_argument("--solver-iterations", type=int, default=None,
                    help="MuJoCo opt.iterations override (default 100; see experiments/rooms_solver.py)")
+    p.add_argument("--compile-workers", type=int, default=1,
+                   help="compile this many rows side by side (threads) before timing them one by one; "
+                        "compile_s is then each row's compile under that contention")
+    p.add_argument("--unroll", action="store_true", help="unroll the physics substeps (no while loop)")
     p.add_argument("--ls-iterations", type=int, default=ROOM_LS_ITERATIONS,
                    help=f"MuJoCo opt.ls_iterations (default {ROOM_LS_ITERATIONS}, the room presets' cap; "
                         "50 is MuJoCo's own, which rows before stop 16 used)")
@@ -114,6 +137,10 @@ def main(argv: list[str] | None = None) -> int:
         env_kwargs["timestep"] = args.timestep
     if args.integrator is not None:
         env_kwargs["integrator"] = args.integrator
+    if args.unroll:
+        env_kwargs["unroll_substeps"] = True
+    if args.compile_workers < 1:
+        p.error("--compile-workers must be at least 1")
     for name in ("solver_iterations", "ls_iterations"):
         value = getattr(args, name)
         if value is not None:
@@ -139,14 +166,25 @@ def main(argv: list[str] | None = None) -> int:
     header = f"{'env':<22}{'envs':>6}{'compile s':>11}{'ms/call':>10}{'env-steps/s':>14}"
     print(f"device: {dev.platform} {dev.device_kind}  ({args.steps_per_call} env steps per call)")
     print(header)
-    for room_name in args.rooms:
-        for robot in robots:
-            for n in num_envs:
-                r = bench_one(f"{room_name}_{robot}", n, args.steps_per_call, calls, env_kwargs)
-                results.append(r)
-                print(f"{r['env']:<22}{n:>6}{r['compile_s']:>11.1f}{r['ms_per_call']:>10.2f}{r['env_steps_per_s']:>14,.0f}"
-                      + ("" if r["finite"] else "  NaN!"), flush=True)
-                write()
+    plan = [(f"{room}_{robot}", n) for room in args.rooms for robot in robots for n in num_envs]
+
+    def report(r: dict[str, Any]) -> None:
+        results.append(r)
+        print(f"{r['env']:<22}{r['num_envs']:>6}{r['compile_s']:>11.1f}{r['ms_per_call']:>10.2f}"
+              f"{r['env_steps_per_s']:>14,.0f}" + ("" if r["finite"] else "  NaN!"), flush=True)
+        write()
+
+    if args.compile_workers == 1:
+        for name, n in plan:
+            report(bench_one(name, n, args.steps_per_call, calls, env_kwargs))
+    else:  # compile every row side by side, then time them one at a time (nothing else on the device)
+        from concurrent.futures import ThreadPoolExecutor
+
+        rows = [prepare(name, n, args.steps_per_call, env_kwargs) for name, n in plan]
+        with ThreadPoolExecutor(args.compile_workers) as pool:
+            compiled = list(pool.map(compile_row, rows))  # all of them before any timing: no compile beside a timed row
+        for (name, n), row, (exe, compile_s) in zip(plan, rows, compiled):
+            report(time_row(name, n, args.steps_per_call, calls, row, exe, compile_s))
     print(f"wrote {args.out}")
     return 0 if all(r["finite"] for r in results) else 1
 

@@ -127,6 +127,9 @@ class TrainConfig:
     # cap, not its need, sets the cost (experiments/rooms_solver.py).
     solver_iterations: int = 0
     ls_iterations: int = 0
+    # MJX rooms: unroll the 10 physics substeps of an env step (no while loop, whose every iteration
+    # costs a GPU a host round trip; the same trajectory, tested). Off: it compiles ~10x the physics.
+    unroll_substeps: bool = False
     sac: SACConfig = field(default_factory=SACConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
@@ -149,6 +152,8 @@ class TrainConfig:
             kwargs["solver_iterations"] = self.solver_iterations
         if self.ls_iterations:
             kwargs["ls_iterations"] = self.ls_iterations
+        if self.unroll_substeps:
+            kwargs["unroll_substeps"] = True
         return kwargs
 
     @property
@@ -313,6 +318,8 @@ def validate(cfg: TrainConfig) -> None:
         _check(isinstance(v, int) and not isinstance(v, bool) and v >= 0,
                f"{name} must be an integer >= 0 (0 = MuJoCo's default), got {v!r}")
         _check(v == 0 or is_room, f"{name} is an MJX room option; {cfg.env!r} has no constraint solver to set")
+    _check(isinstance(cfg.unroll_substeps, bool), f"unroll_substeps must be true or false, got {cfg.unroll_substeps!r}")
+    _check(not cfg.unroll_substeps or is_room, f"unroll_substeps is an MJX room option; {cfg.env!r} has no substeps")
     _check(len(cfg.alphas) > 0, "alphas must not be empty")
     for a in tuple(cfg.alphas) + tuple(cfg.alpha_set):
         _check(math.isfinite(a), f"alpha must be finite, got {a}")
