@@ -8,11 +8,14 @@ Stop 18 changed `Room.physics` in two ways that leave the trajectory unchanged:
 
 `plain` is the step before that change: `mjx.step` in every substep, on the model with Point's floor
 contact. Both run the same random actions from the same start through `Room.advance`, so the rows
-also report the largest state difference between the two after the timed calls.
+also report the largest state difference between the two after the timed calls. `--one-loop` adds
+stop 18's first committed form (one loop body carrying the last forward state; slower on a GPU),
+`--unroll` the current form with its substeps unrolled.
 
     python -m experiments.bench_room_physics --out /tmp/physics.json                      # GPU: Point, both rooms, 1 and 256 envs
     python -m experiments.bench_room_physics --robots point car --num-envs 1 --out /tmp/p.json
     python -m experiments.bench_room_physics --rooms hazard_room --num-envs 1 --unroll --out /tmp/u.json  # no while loop
+    python -m experiments.bench_room_physics --rooms hazard_room --one-loop --out /tmp/o.json  # the two loop forms
 """
 from __future__ import annotations
 
@@ -59,6 +62,22 @@ def plain_physics(env: Room) -> tuple[Callable, mjx.Data]:
     return physics, mjx.put_data(m, d)
 
 
+def one_loop_physics(env: Room) -> Callable:
+    """Stop 18's committed form: one loop body for all substeps, carrying the last substep's forward
+    state beside the data; sensors from it after the loop. The same trajectory as `Room.physics`
+    (which writes the last substep out after a loop of the others), kept to time the two."""
+    def physics(data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
+        def substep(_, carry):
+            fwd = mjx.forward(env._sys_quiet, carry[0])
+            return env._integrate(env._sys_quiet, fwd), fwd
+
+        data, fwd = jax.lax.fori_loop(0, env.substeps, substep, (data.replace(ctrl=ctrl),) * 2)
+        fwd = mjx.sensor_acc(env.sys, mjx.sensor_vel(env.sys, mjx.sensor_pos(env.sys, fwd)))
+        return data.replace(sensordata=fwd.sensordata)
+
+    return physics
+
+
 def make_rollout(env: Room, physics: Callable, num_envs: int, steps: int) -> Callable:
     """bench_rooms' rollout with the env step built on `physics`."""
     return bench_rooms.make_rollout(
@@ -66,12 +85,15 @@ def make_rollout(env: Room, physics: Callable, num_envs: int, steps: int) -> Cal
 
 
 def bench_pair(robot: str, push: bool, num_envs: int, steps: int, calls: int, ls_iterations: int,
-               unroll: bool = False) -> dict[str, Any]:
+               unroll: bool = False, one_loop: bool = False) -> dict[str, Any]:
     env = Room(robot, push=push, ls_iterations=ls_iterations)
     plain, plain_data = plain_physics(env)
     first = env.reset(None)
     starts = {"now": first, "plain": first.replace(pipeline_state=plain_data)}
     fns = {"now": make_rollout(env, env.physics, num_envs, steps), "plain": make_rollout(env, plain, num_envs, steps)}
+    if one_loop:  # stop 18's committed form (one loop body carrying the last forward state)
+        starts["one_loop"] = first
+        fns["one_loop"] = make_rollout(env, one_loop_physics(env), num_envs, steps)
     if unroll:  # the same physics with its substeps unrolled (no while loop)
         unrolled = Room(robot, push=push, ls_iterations=ls_iterations, unroll_substeps=True)
         starts["unrolled"] = first
@@ -95,6 +117,10 @@ def bench_pair(robot: str, push: bool, num_envs: int, steps: int, calls: int, ls
         row[f"{k}_ms_per_call"] = round(1000 * med, 3)
         row[f"{k}_env_steps_per_s"] = round(num_envs * steps / med, 1)
     row["speedup"] = round(row["now_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
+    a_qpos = states["now"][0].pipeline_state.qpos
+    if one_loop:
+        row["one_loop_speedup"] = round(row["one_loop_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
+        row["one_loop_max_qpos_diff"] = float(jnp.abs(states["one_loop"][0].pipeline_state.qpos - a_qpos).max())
     if unroll:
         row["unrolled_speedup"] = round(row["unrolled_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
     a, b = states["now"][0].pipeline_state, states["plain"][0].pipeline_state
@@ -113,17 +139,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--calls", type=int, default=5)
     p.add_argument("--ls-iterations", type=int, default=ROOM_LS_ITERATIONS)
     p.add_argument("--unroll", action="store_true", help="also time the physics with its substeps unrolled")
+    p.add_argument("--one-loop", action="store_true",
+                   help="also time stop 18's one-loop form (the last forward state carried through the loop)")
     a = p.parse_args(argv)
     rows = []
     print(f"{'env':22s}{'envs':>6s}{'plain steps/s':>15s}{'now steps/s':>13s}{'speedup':>9s}{'max |dq|':>10s}")
     for room in a.rooms:
         for robot in a.robots:
             for n in a.num_envs:
-                r = bench_pair(robot, room == "push_room", n, a.steps_per_call, a.calls, a.ls_iterations, a.unroll)
+                r = bench_pair(robot, room == "push_room", n, a.steps_per_call, a.calls, a.ls_iterations, a.unroll, a.one_loop)
                 rows.append(r)
                 print(f"{r['env']:22s}{n:6d}{r['plain_env_steps_per_s']:15,.0f}{r['now_env_steps_per_s']:13,.0f}"
                       f"{r['speedup']:9.2f}{r['max_qpos_diff']:10.1e}"
-                      + (f"  unrolled {r['unrolled_speedup']:.2f}x" if a.unroll else ""), flush=True)
+                      + (f"  unrolled {r['unrolled_speedup']:.2f}x" if a.unroll else "")
+                      + (f"  one-loop {r['one_loop_speedup']:.2f}x" if a.one_loop else ""), flush=True)
                 with open(a.out, "w") as f:  # after every row: a call cut by its timeout keeps what it timed
                     json.dump({"device": str(jax.devices()[0].device_kind), "jax": jax.__version__, "rows": rows}, f, indent=1)
     return 0

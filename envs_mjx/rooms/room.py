@@ -346,22 +346,25 @@ class Room(Env):
         """`substeps` MJX steps with the control held (Safety-Gymnasium's frame skip).
 
         Each substep is mj_step spelled out, forward then the integrator, with sensors disabled
-        (the dynamics do not read them). The loop carries the last substep's forward state, and
-        the sensors are computed once, from it, after the loop: what native mj_step leaves in
-        sensordata. MJX's own step differs there in two cases: it skips the acceleration sensors
+        (the dynamics do not read them). The last substep is written out after the loop: its
+        forward state gets the sensors, then it is integrated. That is what native mj_step leaves
+        in sensordata. MJX's own step differs there in two cases: it skips the acceleration sensors
         (accelerometer, touch) when a model has no constraint rows, and its RK4 leaves the
-        sensordata of its last intermediate stage, where mj_RungeKutta skips sensors. One loop
-        body (not a last substep written out apart) keeps the compile 40 % shorter.
+        sensordata of its last intermediate stage, where mj_RungeKutta skips sensors.
+
+        Why not one loop body that also carries the last forward state (compiles 40 % faster on
+        CPU): on an H100 it ran Hazard-Room Point at 0.63x of this form at 1 env
+        (`experiments.bench_room_physics`, its `one_loop` variant): a carry of two mjx.Data.
         """
-        def substep(_, carry: tuple[mjx.Data, mjx.Data]) -> tuple[mjx.Data, mjx.Data]:
-            fwd = mjx.forward(self._sys_quiet, carry[0])
-            return self._integrate(self._sys_quiet, fwd), fwd
+        def substep(_, d: mjx.Data) -> mjx.Data:
+            return self._integrate(self._sys_quiet, mjx.forward(self._sys_quiet, d))
 
         data = data.replace(ctrl=ctrl)
-        data, fwd = jax.lax.fori_loop(0, self.substeps, substep, (data, data),
-                                      unroll=self.substeps if self.unroll_substeps else 1)
+        n = self.substeps - 1
+        data = jax.lax.fori_loop(0, n, substep, data, unroll=max(n, 1) if self.unroll_substeps else 1)
+        fwd = mjx.forward(self._sys_quiet, data)
         fwd = mjx.sensor_acc(self.sys, mjx.sensor_vel(self.sys, mjx.sensor_pos(self.sys, fwd)))
-        return data.replace(sensordata=fwd.sensordata)
+        return self._integrate(self._sys_quiet, fwd)
 
     def state_at(self, qpos: np.ndarray, qvel: np.ndarray | None = None) -> State:
         """The first State of an episode from any configuration, built on the host.
