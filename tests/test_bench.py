@@ -21,17 +21,30 @@ def test_bench_rooms_writes_a_finite_row(tmp_path):
     assert abs(row["env_steps_per_s"] - 6 / row["run_s"]) / row["env_steps_per_s"] < 0.05
 
 
+def test_bench_rooms_side_by_side_compiles_time_every_row_in_order(tmp_path):
+    """--compile-workers compiles all rows in threads, then times each; the rows come back in plan
+    order, each with its own compile time."""
+    out = tmp_path / "rooms.json"
+    rc = bench_rooms.main(["--robots", "point", "--rooms", "hazard_room", "--num-envs", "1", "2", "--calls", "1",
+                           "--steps-per-call", "2", "--compile-workers", "2", "--out", str(out)])
+    assert rc == 0
+    rows = json.loads(out.read_text())["results"]
+    assert [(r["env"], r["num_envs"]) for r in rows] == [("hazard_room_point", 1), ("hazard_room_point", 2)]
+    assert all(r["finite"] and r["compile_s"] > 0 and r["env_steps_per_s"] > 0 for r in rows)
+
+
 def test_bench_room_physics_pairs_identical_trajectories(tmp_path):
-    """The two physics steps it times follow one trajectory (Hazard-Room Point: bit for bit)."""
+    """The physics steps it times follow one trajectory (Hazard-Room Point: bit for bit)."""
     out = tmp_path / "physics.json"
     rc = bench_room_physics.main(["--rooms", "hazard_room", "--num-envs", "2", "--calls", "1",
-                                  "--steps-per-call", "3", "--out", str(out)])
+                                  "--steps-per-call", "3", "--one-loop", "--out", str(out)])
     assert rc == 0
     (row,) = json.loads(out.read_text())["rows"]
     assert row["env"] == "hazard_room_point" and row["envs"] == 2 and row["ls_iterations"] == 8
     assert row["max_qpos_diff"] == 0.0 and row["max_obs_diff"] < 1e-5
     assert row["now_env_steps_per_s"] > 0 and row["plain_env_steps_per_s"] > 0
     assert row["speedup"] == round(row["now_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
+    assert row["one_loop_max_qpos_diff"] == 0.0  # stop 18's one-loop form: the same trajectory
 
 
 def test_rooms_solver_known_answer_and_bad_settings(tmp_path, capsys):
