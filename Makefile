@@ -58,7 +58,7 @@ bench-sharding: install  ## runs/s of the Nav2D alpha grid sharded over 1..all l
 	$(BIN)/python -m experiments.bench_sharding --out results/bench/sharding_nav2d_$(shell date +%Y%m%d).json
 
 bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
-	$(BIN)/python -m experiments.bench_rooms --out results/bench/rooms_$(shell date +%Y%m%d).json
+	$(BIN)/python -m experiments.bench_rooms --compile-workers 8 --out results/bench/rooms_$(shell date +%Y%m%d).json
 
 experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|fast|paper [STEPS=] [ROBOTS=] [BUDGETS=] -> results/<NAME>/<SCALE>/
 	@test -n "$(NAME)" || (echo "error: give NAME=<experiment>" >&2; exit 2)
