@@ -62,6 +62,22 @@ def test_solver_caps_reach_the_trainers_env_and_default_to_mujocos():
     assert TrainConfig().env_kwargs() == {}
 
 
+def test_unroll_substeps_reaches_the_trainers_env_and_is_checked():
+    from hasd_jax.config import ConfigError, TrainConfig, validate
+    from hasd_jax.train import make_trainer
+
+    cfg = TrainConfig(env="hazard_room_point", method="lsd", steps=1000, num_envs=2, chunk=1000, unroll_substeps=True)
+    validate(cfg)
+    assert cfg.env_kwargs() == {"unroll_substeps": True}
+    assert make_trainer(cfg).env.unroll_substeps
+    assert not make_trainer(TrainConfig(env="hazard_room_point", method="lsd", steps=1000, num_envs=2,
+                                        chunk=1000)).env.unroll_substeps
+    with pytest.raises(ConfigError, match="no substeps"):
+        validate(TrainConfig(env="nav2d", unroll_substeps=True))
+    with pytest.raises(ConfigError, match="must be true or false"):
+        validate(TrainConfig(env="hazard_room_point", unroll_substeps="yes"))
+
+
 def test_room_presets_cap_the_line_search_and_zero_restores_mujocos():
     from hasd_jax.config import ROOM_LS_ITERATIONS, make_config
 
