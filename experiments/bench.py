@@ -166,6 +166,10 @@ if __name__ == "__main__":
                    help="config overrides for every row, as train's --set (e.g. unroll_substeps=True)")
     a = p.parse_args()
     from hasd_jax.cli import parse_overrides
+    from hasd_jax.config import ConfigError
 
-    main([int(x) for x in a.runs.split(",")], a.steps, a.out, a.method, not a.no_rooms, not a.no_fast,
-         not a.no_per_step, tuple(k for k in a.only.split(",") if k), parse_overrides(tuple(a.set)))
+    try:
+        main([int(x) for x in a.runs.split(",")], a.steps, a.out, a.method, not a.no_rooms, not a.no_fast,
+             not a.no_per_step, tuple(k for k in a.only.split(",") if k), parse_overrides(tuple(a.set)))
+    except ConfigError as e:
+        raise SystemExit(f"bench: {e}") from None

@@ -62,6 +62,8 @@ class Bench:
     out: Optional[str] = None
     rooms: bool = True  # also Hazard-Room Point at 1 and 256 envs
     fast: bool = True  # also the `fast` preset
+    only: str = ""  # comma-separated row kinds to keep (experiments.bench.ROW_KINDS)
+    set: tuple[str, ...] = ()  # config overrides for every row: unroll_substeps=True ...
 
 
 def parse_floats(text: str | None, what: str) -> tuple[float, ...] | None:
@@ -134,7 +136,8 @@ def cmd_bench(a: Bench) -> int:
     from experiments import bench
 
     runs = [int(x) for x in a.runs.split(",")]
-    bench.main(runs=runs, steps=a.steps, out=a.out, rooms=a.rooms, fast=a.fast)
+    bench.main(runs=runs, steps=a.steps, out=a.out, rooms=a.rooms, fast=a.fast,
+               only=tuple(k for k in a.only.split(",") if k), overrides=parse_overrides(a.set))
     return 0
 
 

@@ -275,6 +275,10 @@ def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick",
             nested.setdefault(group, {})[name] = v
         else:
             values[k] = v
+    top = {f.name for f in dataclasses.fields(TrainConfig)}
+    bad = [k for k in values if k not in top]
+    if bad:
+        raise ConfigError(f"unknown option {bad[0]!r}")
     cfg = TrainConfig(**values)
     for group, kv in nested.items():
         if group not in ("sac", "skill", "feedback", "cdp"):

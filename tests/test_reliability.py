@@ -148,6 +148,8 @@ BAD = [
     ({"feedback.teacher": "oracle"}, "unknown teacher"),
     ({"feedback.nope": 1}, "unknown option feedback.nope"),
     ({"gpu.count": 1}, "unknown option group"),
+    ({"nope": 1}, "unknown option 'nope'"),
+    ({"unroll_substeps": True}, "unroll_substeps is an MJX room option"),
     ({"skill.z_dim": 0}, "invalid skill settings"),
 ]
 
