@@ -353,8 +353,8 @@ class Room(Env):
         sensordata of its last intermediate stage, where mj_RungeKutta skips sensors.
 
         Why not one loop body that also carries the last forward state (compiles 40 % faster on
-        CPU): on an H100 it ran Hazard-Room Point at 0.63x of this form at 1 env
-        (`experiments.bench_room_physics`, its `one_loop` variant): a carry of two mjx.Data.
+        CPU): on an H100, Hazard-Room Point at 1 env, it was 1.74x MJX's plain step where this form
+        was 2.66x (two calls, `experiments.bench_room_physics`; `--one-loop` times both at once).
         """
         def substep(_, d: mjx.Data) -> mjx.Data:
             return self._integrate(self._sys_quiet, mjx.forward(self._sys_quiet, d))
