@@ -117,13 +117,12 @@ def bench_pair(robot: str, push: bool, num_envs: int, steps: int, calls: int, ls
         row[f"{k}_ms_per_call"] = round(1000 * med, 3)
         row[f"{k}_env_steps_per_s"] = round(num_envs * steps / med, 1)
     row["speedup"] = round(row["now_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
-    a_qpos = states["now"][0].pipeline_state.qpos
+    a, b = states["now"][0].pipeline_state, states["plain"][0].pipeline_state
     if one_loop:
         row["one_loop_speedup"] = round(row["one_loop_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
-        row["one_loop_max_qpos_diff"] = float(jnp.abs(states["one_loop"][0].pipeline_state.qpos - a_qpos).max())
+        row["one_loop_max_qpos_diff"] = float(jnp.abs(states["one_loop"][0].pipeline_state.qpos - a.qpos).max())
     if unroll:
         row["unrolled_speedup"] = round(row["unrolled_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
-    a, b = states["now"][0].pipeline_state, states["plain"][0].pipeline_state
     row["max_qpos_diff"] = float(jnp.abs(a.qpos - b.qpos).max())
     row["max_obs_diff"] = float(jnp.abs(states["now"][0].obs - states["plain"][0].obs).max())
     return row

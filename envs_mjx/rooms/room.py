@@ -345,9 +345,9 @@ class Room(Env):
     def physics(self, data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
         """`substeps` MJX steps with the control held (Safety-Gymnasium's frame skip).
 
-        Each substep is mj_step spelled out, forward then the integrator, with sensors disabled
-        (the dynamics do not read them). The last substep is written out after the loop: its
-        forward state gets the sensors, then it is integrated. That is what native mj_step leaves
+        All but the last substep are MJX's step with sensors disabled (the dynamics do not read
+        them). The last one is mj_step spelled out after the loop: forward, the sensors at that
+        state, then the integrator. That is what native mj_step leaves
         in sensordata. MJX's own step differs there in two cases: it skips the acceleration sensors
         (accelerometer, touch) when a model has no constraint rows, and its RK4 leaves the
         sensordata of its last intermediate stage, where mj_RungeKutta skips sensors.
@@ -356,12 +356,10 @@ class Room(Env):
         CPU): on an H100, Hazard-Room Point at 1 env, it was 1.74x MJX's plain step where this form
         was 2.66x (two calls, `experiments.bench_room_physics`; `--one-loop` times both at once).
         """
-        def substep(_, d: mjx.Data) -> mjx.Data:
-            return self._integrate(self._sys_quiet, mjx.forward(self._sys_quiet, d))
-
         data = data.replace(ctrl=ctrl)
         n = self.substeps - 1
-        data = jax.lax.fori_loop(0, n, substep, data, unroll=max(n, 1) if self.unroll_substeps else 1)
+        data = jax.lax.fori_loop(0, n, lambda _, d: mjx.step(self._sys_quiet, d), data,
+                                 unroll=max(n, 1) if self.unroll_substeps else 1)
         fwd = mjx.forward(self._sys_quiet, data)
         fwd = mjx.sensor_acc(self.sys, mjx.sensor_vel(self.sys, mjx.sensor_pos(self.sys, fwd)))
         return self._integrate(self._sys_quiet, fwd)
