@@ -67,16 +67,32 @@ def _trained(group: str, cfg) -> bool:
         return False
 
 
+def _resumable(group: str, cfg) -> bool:
+    """A group cut before its end (a GPU call's time limit) with this exact config and a checkpoint:
+    the next call of the same experiment continues it instead of starting over."""
+    if not os.path.isdir(os.path.join(group, "checkpoints")):
+        return False
+    try:
+        return runner.load_group(group)[0] == cfg
+    except Exception:
+        return False
+
+
 def train_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
     """Train one vmapped group (or reuse it: experiments share their runs, so e.g. nav2d_pareto
-    after nav2d_skill_sets trains only alpha-HaSD) and evaluate it; one row per (run, alpha)."""
+    after nav2d_skill_sets trains only alpha-HaSD) and evaluate it; one row per (run, alpha).
+    A group cut mid-run with the same config is resumed from its last checkpoint."""
     group = os.path.join(out, cfg.env, cfg.method, tag)
     if _trained(group, cfg):
         print(f"reusing {group}", flush=True)
         res = runner.evaluate_group(group, alphas=alphas)
     else:
-        group = runner.create_group(cfg, out, tag, overwrite=True)
-        trainer, states = runner.train_group(group, progress=False)
+        resume = _resumable(group, cfg)
+        if resume:
+            print(f"resuming {group}", flush=True)
+        else:
+            group = runner.create_group(cfg, out, tag, overwrite=True)
+        trainer, states = runner.train_group(group, resume=resume, progress=False)
         res = runner.evaluate_group(group, trainer, states, alphas=alphas)
         evaluate.write_json(os.path.join(group, DONE), {"steps": cfg.steps})
     rows = []

@@ -1,5 +1,6 @@
 """The paper's experiments run end to end at smoke scale and write CSV, figure and command."""
 import csv
+import json
 import os
 
 import pytest
@@ -56,3 +57,29 @@ def test_bad_budgets_are_rejected(argv, capsys):
     with pytest.raises(SystemExit) as e:
         nav2d.main(argv)
     assert e.value.code == 2 and "--budgets" in capsys.readouterr().err
+
+
+def test_a_cut_group_is_resumed_not_retrained(tmp_path, capsys):
+    """A GPU call's time limit cuts an experiment mid-group: the same experiment, run again, continues
+    that group from its checkpoint (same config) and ends with one metrics line per logged step."""
+    from hasd_jax import runner
+    from hasd_jax.config import make_config
+
+    tiny = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
+            "sac.learning_starts": 300, "feedback.start": 400, "feedback.frequency": 80, "feedback.sessions": 1,
+            "feedback.queries": 8, "feedback.max_epochs": 3, "feedback.segment": 10, "eval_skills": 8}
+    cfg = make_config("nav2d", "hasd", "quick", steps=600, num_envs=4, chunk=300, buffer_size=4_000, **tiny)
+    out = str(tmp_path / "runs")
+    group = runner.create_group(cfg, out, "hasd")
+    runner.train_group(group, progress=False, stop_after_chunks=1)  # the cut: one chunk of two
+    lines = lambda: [json.loads(x)["step"] for x in open(os.path.join(group, "s0_a0.2", "metrics.jsonl"))]  # noqa: E731
+    cut = lines()
+    assert cut and max(cut) < cfg.steps
+    rows = nav2d.train_eval(out, "hasd", cfg)
+    assert "resuming" in capsys.readouterr().out
+    done = lines()
+    assert done[:len(cut)] == cut and max(done) == cfg.steps and len(set(done)) == len(done)
+    assert rows[0]["steps"] == cfg.steps and os.path.isfile(os.path.join(group, nav2d.DONE))
+    # a different config is not resumed: that group is trained afresh
+    other = make_config("nav2d", "hasd", "quick", steps=600, num_envs=4, chunk=600, buffer_size=4_000, **tiny)
+    assert not nav2d._resumable(group, other)
