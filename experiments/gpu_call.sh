@@ -3,7 +3,8 @@
 # (space separated), each under its own timeout so the call ends inside its 10 minutes and brings
 # back only small files (JSON, JSONL, CSV, PNG; no checkpoints, no rollouts) as $OUT/results.tgz.
 #
-#   STAGES="bench"                         make bench's full list -> $OUT/bench.json
+#   STAGES="bench"  BENCH_ARGS="... | ..."  experiments.bench (make bench's full list by default), once per
+#                   '|'-separated argument set, one process each -> $OUT/bench.json, bench_2.json, ...
 #   STAGES="rooms"  ROOMS_ARGS="--robots ... | --rooms ..." experiments.bench_rooms (env-steps/s per room x robot),
 #                   once per '|'-separated argument set -> $OUT/bench_rooms.json, bench_rooms_2.json, ...
 #   STAGES="physics" PHYSICS_ARGS=...       experiments.bench_room_physics (room physics now vs MJX's plain step)
@@ -28,9 +29,14 @@ capped() { local T=$(left); echo $(( T - 20 < $1 ? T - 20 : $1 )); }  # a stage'
 for STAGE in ${STAGES:-bench}; do
   case $STAGE in
   bench)
-    T=$(capped ${BENCH_TIMEOUT:-300})
-    timeout $T python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
-      ${BENCH_ARGS:-} --out "$OUT/bench.json" 2>&1 | grep -v -i warp ;;
+    I=0; IFS='|' read -ra SETS <<< "${BENCH_ARGS:- }"
+    for A in "${SETS[@]}"; do
+      I=$((I + 1)); SUFFIX=$([ $I = 1 ] && echo "" || echo "_$I")
+      T=$(capped ${BENCH_TIMEOUT:-300})
+      [ $T -gt 10 ] || break
+      timeout $T python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
+        $A --out "$OUT/bench$SUFFIX.json" 2>&1 | grep -v -i warp
+    done ;;
   physics)
     T=$(capped ${PHYSICS_TIMEOUT:-200})
     timeout $T python -m experiments.bench_room_physics ${PHYSICS_ARGS:-} --out "$OUT/physics.json" 2>&1 | grep -v -i warp ;;
