@@ -25,29 +25,29 @@ RUNS=${RUNS:-$OUT/runs}; mkdir -p "$RUNS"
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax_cache}
 left() { echo $(( ${BUDGET:-560} - ($(date +%s) - START) )); }
 capped() { local T=$(left); echo $(( T - 20 < $1 ? T - 20 : $1 )); }  # a stage's timeout: $1, or what the budget leaves
+# per_set SETS TIMEOUT NAME MODULE [ARGS...]: `python -m MODULE ARGS <set>` once per '|'-separated set of SETS (one
+# empty set if none), each under its capped timeout, -> $OUT/NAME.json, NAME_2.json, ...; stops when the budget is spent.
+per_set() {
+  local SETS_ARG=$1 TO=$2 NAME=$3; shift 3
+  local I=0 A T SUFFIX SETS; IFS='|' read -ra SETS <<< "${SETS_ARG:- }"
+  for A in "${SETS[@]}"; do
+    I=$((I + 1)); SUFFIX=$([ $I = 1 ] && echo "" || echo "_$I")
+    T=$(capped $TO)
+    [ $T -gt 10 ] || break
+    timeout $T python -m "$@" $A --out "$OUT/$NAME$SUFFIX.json" 2>&1 | grep -v -i warp
+  done
+}
 
 for STAGE in ${STAGES:-bench}; do
   case $STAGE in
   bench)
-    I=0; IFS='|' read -ra SETS <<< "${BENCH_ARGS:- }"
-    for A in "${SETS[@]}"; do
-      I=$((I + 1)); SUFFIX=$([ $I = 1 ] && echo "" || echo "_$I")
-      T=$(capped ${BENCH_TIMEOUT:-300})
-      [ $T -gt 10 ] || break
-      timeout $T python -m experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} --steps ${BENCH_STEPS:-1500} \
-        $A --out "$OUT/bench$SUFFIX.json" 2>&1 | grep -v -i warp
-    done ;;
+    per_set "${BENCH_ARGS:-}" ${BENCH_TIMEOUT:-300} bench experiments.bench --runs ${BENCH_RUNS:-1,5,25,125} \
+      --steps ${BENCH_STEPS:-1500} ;;
   physics)
     T=$(capped ${PHYSICS_TIMEOUT:-200})
     timeout $T python -m experiments.bench_room_physics ${PHYSICS_ARGS:-} --out "$OUT/physics.json" 2>&1 | grep -v -i warp ;;
   rooms)
-    I=0; IFS='|' read -ra SETS <<< "${ROOMS_ARGS:- }"
-    for A in "${SETS[@]}"; do
-      I=$((I + 1)); SUFFIX=$([ $I = 1 ] && echo "" || echo "_$I")
-      T=$(capped ${ROOMS_TIMEOUT:-300})
-      [ $T -gt 10 ] || break
-      timeout $T python -m experiments.bench_rooms $A --out "$OUT/bench_rooms$SUFFIX.json" 2>&1 | grep -v -i warp
-    done ;;
+    per_set "${ROOMS_ARGS:-}" ${ROOMS_TIMEOUT:-300} bench_rooms experiments.bench_rooms ;;
   train)
     # JOBS="env:method:preset:steps:seeds[:alphas]" (alphas comma separated); TRAIN_ARGS go to every job.
     # SEQUENTIAL=1 runs the jobs one after another (for timings: nothing else on the GPU) and records

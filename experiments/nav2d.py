@@ -57,9 +57,9 @@ def _budget_overrides(scale: str, budget: int) -> dict:
 DONE = "experiment_done.json"
 
 
-def _trained(group: str, cfg) -> bool:
-    """A group an earlier experiment trained to the end with this exact config."""
-    if not os.path.isfile(os.path.join(group, DONE)):
+def _holds(group: str, cfg, marker: str) -> bool:
+    """`group` has `marker` (a file or folder) and was made with this exact config."""
+    if not os.path.exists(os.path.join(group, marker)):
         return False
     try:
         return runner.load_group(group)[0] == cfg
@@ -67,15 +67,15 @@ def _trained(group: str, cfg) -> bool:
         return False
 
 
+def _trained(group: str, cfg) -> bool:
+    """A group an earlier experiment trained to the end with this exact config."""
+    return _holds(group, cfg, DONE)
+
+
 def _resumable(group: str, cfg) -> bool:
     """A group cut before its end (a GPU call's time limit) with this exact config and a checkpoint:
     the next call of the same experiment continues it instead of starting over."""
-    if not os.path.isdir(os.path.join(group, "checkpoints")):
-        return False
-    try:
-        return runner.load_group(group)[0] == cfg
-    except Exception:
-        return False
+    return _holds(group, cfg, "checkpoints")
 
 
 def train_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:

@@ -62,12 +62,11 @@ def test_bad_budgets_are_rejected(argv, capsys):
 def test_a_cut_group_is_resumed_not_retrained(tmp_path, capsys):
     """A GPU call's time limit cuts an experiment mid-group: the same experiment, run again, continues
     that group from its checkpoint (same config) and ends with one metrics line per logged step."""
+    from test_sharding import TINY as tiny
+
     from hasd_jax import runner
     from hasd_jax.config import make_config
 
-    tiny = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
-            "sac.learning_starts": 300, "feedback.start": 400, "feedback.frequency": 80, "feedback.sessions": 1,
-            "feedback.queries": 8, "feedback.max_epochs": 3, "feedback.segment": 10, "eval_skills": 8}
     cfg = make_config("nav2d", "hasd", "quick", steps=600, num_envs=4, chunk=300, buffer_size=4_000, **tiny)
     out = str(tmp_path / "runs")
     group = runner.create_group(cfg, out, "hasd")
