@@ -105,7 +105,8 @@ def bench_row(env: str, method: str, runs: int, steps: int, preset: str, ceiling
     ceiling = ceilings[ck]
     res.update(bare_tqc_updates_per_s=ceiling, ratio_to_bare=res["critic_updates_per_s_total"] / ceiling,
                ceiling_env_steps_per_s_per_run=ceiling / runs / cfg.sac.utd * cfg.num_envs,
-               device=str(jax.devices()[0]), device_kind=jax.devices()[0].device_kind, backend=jax.default_backend())
+               device=str(jax.devices()[0]), device_kind=jax.devices()[0].device_kind, backend=jax.default_backend(),
+               prng_impl=jax.config.jax_default_prng_impl, xla_flags=os.environ.get("XLA_FLAGS", ""))
     if res["device_limit_mb"] and res["peak_device_mb"]:
         # peak device memory per run (state + buffers + temporaries); an upper bound on the batch
         res["max_runs_estimate"] = int(0.9 * res["device_limit_mb"] / (res["peak_device_mb"] / runs))

@@ -27,14 +27,18 @@ left() { echo $(( ${BUDGET:-560} - ($(date +%s) - START) )); }
 capped() { local T=$(left); echo $(( T - 20 < $1 ? T - 20 : $1 )); }  # a stage's timeout: $1, or what the budget leaves
 # per_set SETS TIMEOUT NAME MODULE [ARGS...]: `python -m MODULE ARGS <set>` once per '|'-separated set of SETS (one
 # empty set if none), each under its capped timeout, -> $OUT/NAME.json, NAME_2.json, ...; stops when the budget is spent.
+# A set's leading VAR=value words are that process's environment, e.g. "JAX_DEFAULT_PRNG_IMPL=unsafe_rbg --only paper".
 per_set() {
   local SETS_ARG=$1 TO=$2 NAME=$3; shift 3
-  local I=0 A T SUFFIX SETS; IFS='|' read -ra SETS <<< "${SETS_ARG:- }"
+  local I=0 A T W SUFFIX SETS; IFS='|' read -ra SETS <<< "${SETS_ARG:- }"
   for A in "${SETS[@]}"; do
     I=$((I + 1)); SUFFIX=$([ $I = 1 ] && echo "" || echo "_$I")
     T=$(capped $TO)
     [ $T -gt 10 ] || break
-    timeout $T python -m "$@" $A --out "$OUT/$NAME$SUFFIX.json" 2>&1 | grep -v -i warp
+    local ENVS=() ARGS=()
+    for W in $A; do if [[ $W =~ ^[A-Z_][A-Z0-9_]*= ]]; then ENVS+=("$W"); else ARGS+=("$W"); fi; done
+    echo "== $NAME$SUFFIX: ${ENVS[*]} ${ARGS[*]}"
+    timeout $T env "${ENVS[@]}" python -m "$@" "${ARGS[@]}" --out "$OUT/$NAME$SUFFIX.json" 2>&1 | grep -v -i warp
   done
 }
 
