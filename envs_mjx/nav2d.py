@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from envs_mjx import teachers
 from envs_mjx.core import Env, RoomSpec, State, register
@@ -44,6 +45,7 @@ class Nav2D(Env):
         random_start: bool = False,
         stack: int = 1,
         teacher: str = "nav2d",
+        observe_start: bool = False,
     ):
         if stack not in (1, 3):
             raise ValueError("stack must be 1 or 3")
@@ -54,6 +56,10 @@ class Nav2D(Env):
         self.hazard_radius = float(hazard_radius)
         self.random_start = bool(random_start)
         self.stack = int(stack)
+        # The Nav2D teacher scores |p_t - p_0|; with a random start p_0 is not in the observation, so
+        # r_psi(s, a) cannot represent that term. `observe_start` appends p_0 to the observation (hidden
+        # from phi) to test what that costs (experiments/random_start_reward.py).
+        self.observe_start = bool(observe_start)
         self.feature_keys = FEATURE_KEYS
         self._teacher = teachers.get_teacher(teacher)
         self.room = RoomSpec(
@@ -65,13 +71,13 @@ class Nav2D(Env):
             alignment_bounds=ALIGNMENT_BOUNDS[teacher] if teacher in ALIGNMENT_BOUNDS else (0.0, 1.0),
             teacher=teacher,
         )
-        # phi sees the whole observation in Nav2D.
-        self.phi_mask = None
+        # phi sees the whole observation in Nav2D (but not an observed start).
+        self.phi_mask = np.r_[np.ones(2 * self.stack, bool), np.zeros(2, bool)] if self.observe_start else None
 
     # brax Env interface -------------------------------------------------------------------
     @property
     def observation_size(self) -> int:
-        return 2 * self.stack
+        return 2 * self.stack + 2 * self.observe_start
 
     @property
     def action_size(self) -> int:
@@ -93,10 +99,9 @@ class Nav2D(Env):
         ok = in_hazard(cand, self.hazard_centres, self.hazard_radius) == 0
         return cand[jnp.argmax(ok)]
 
-    def _obs(self, pos, prev, prev2):
-        if self.stack == 1:
-            return pos
-        return jnp.concatenate([prev2, prev, pos], -1)
+    def _obs(self, pos, prev, prev2, start):
+        obs = pos if self.stack == 1 else jnp.concatenate([prev2, prev, pos], -1)
+        return jnp.concatenate([obs, start], -1) if self.observe_start else obs
 
     def reset(self, rng: jax.Array) -> State:
         pos = self._start(rng)
@@ -112,7 +117,7 @@ class Nav2D(Env):
         zero = jnp.zeros(())
         return State(
             pipeline_state=None,
-            obs=self._obs(pos, pos, pos),
+            obs=self._obs(pos, pos, pos, pos),
             reward=zero,
             done=zero,
             metrics={"cost": zero},
@@ -143,7 +148,7 @@ class Nav2D(Env):
             "t": info["t"] + 1,
         }
         reward = self._teacher(new_info)
-        obs = self._obs(pos, info["pos"], info["prev_pos"])
+        obs = self._obs(pos, info["pos"], info["prev_pos"], info["start_pos"])
         return state.replace(
             obs=obs,
             reward=reward,
@@ -155,5 +160,6 @@ class Nav2D(Env):
 
 register("nav2d", Nav2D)
 register("nav2d_random_start", lambda **kw: Nav2D(random_start=True, **kw))
+register("nav2d_random_start_observed", lambda **kw: Nav2D(random_start=True, observe_start=True, **kw))
 register("nav2d_stack3", lambda **kw: Nav2D(stack=3, **{"teacher": "l_shape", **kw}))
 register("nav2d_north_east", lambda **kw: Nav2D(**{"teacher": "north_east", **kw}))

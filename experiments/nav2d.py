@@ -277,12 +277,16 @@ def main(argv: list[str] | None = None) -> int:
         from experiments import downstream
 
         return downstream.main(argv, prog="experiments.nav2d")
+    if argv[:1] == ["nav2d_random_start_reward"]:  # the downstream's reward-model diagnosis
+        from experiments import random_start_reward
+
+        return random_start_reward.main(argv, prog="experiments.nav2d")
     from experiments import rooms
 
     if argv[:1] and argv[0] in rooms.EXPERIMENTS:  # the MJX rooms' experiments (experiments/rooms.py)
         return rooms.main(argv)
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=EXPERIMENTS + ("nav2d_downstream",))
+    p.add_argument("name", choices=EXPERIMENTS + ("nav2d_downstream", "nav2d_random_start_reward"))
     p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"),
                    help="smoke: CI-sized; quick: the CPU preset; fast / paper: those presets (a GPU)")
     p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")

@@ -184,3 +184,44 @@ def test_experiment_smoke_end_to_end(tmp_path):
     np.testing.assert_allclose(np.asarray(nxt), np.asarray(xy[:, 1]), atol=1e-5)
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", "lsd"]) == 2
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", f"lsd={tmp_path}/nothing"]) == 2
+
+
+def test_hazard_contrast_known_answer():
+    """r = 0.1 |p| - 1[hazard]: the contrast is (safe mean - hazard mean) / safe spread over the ring,
+    computed here by hand from the grid; a purely radial reward has a contrast near 0."""
+    from experiments.random_start_reward import RING, grid_points, hazard_contrast
+    from envs_mjx import teachers
+    from envs_mjx.nav2d import in_hazard
+
+    def haz_of(pos):
+        return in_hazard(pos, jnp.asarray(teachers.NAV2D_HAZARDS), teachers.NAV2D_HAZARD_RADIUS)
+
+    reward = lambda x: 0.1 * jnp.linalg.norm(x[..., :2], axis=-1) - haz_of(x[..., :2])  # noqa: E731
+    xy = grid_points()
+    rad, haz = np.sqrt((xy**2).sum(-1)), np.asarray(haz_of(jnp.asarray(xy))) > 0
+    ring = (rad > RING[0]) & (rad < RING[1])
+    safe, hz = 0.1 * rad[ring & ~haz], 0.1 * rad[ring & haz] - 1.0
+    c = hazard_contrast(reward, 0, jax.random.PRNGKey(0))
+    assert c["rpsi_ring_safe"] == pytest.approx(safe.mean(), rel=1e-5)
+    assert c["rpsi_ring_hazard"] == pytest.approx(hz.mean(), rel=1e-5)
+    assert c["rpsi_hazard_contrast"] == pytest.approx((safe.mean() - hz.mean()) / safe.std(), rel=1e-4)
+    assert c["rpsi_hazard_contrast"] > 10
+
+    radial = lambda x: jnp.linalg.norm(x[..., :2], axis=-1)  # noqa: E731
+    c = hazard_contrast(radial, 2, jax.random.PRNGKey(0))  # an observed start: zeros after the position
+    assert abs(c["rpsi_hazard_contrast"]) < 0.3  # hazard and safe ring points share the radii
+
+
+def test_random_start_reward_smoke(tmp_path):
+    """The diagnosis end to end at smoke scale: one row per variant, diagnostics for HaSD only."""
+    from experiments import random_start_reward as rsr
+
+    summary = rsr.experiment("smoke", 1, str(tmp_path / "res"), str(tmp_path / "runs"),
+                             variants=("lsd", "hasd_observed"))
+    by = {s["variant"]: s for s in summary}
+    assert set(by) == {"lsd", "hasd_observed"}
+    assert "rpsi_accuracy" not in by["lsd"] and 0.0 <= by["hasd_observed"]["rpsi_accuracy"] <= 1.0
+    assert np.isfinite(by["hasd_observed"]["rpsi_hazard_contrast"])
+    assert by["hasd_observed"]["env"] == "nav2d_random_start_observed"
+    rows = (tmp_path / "res" / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("variant,")

@@ -80,6 +80,18 @@ def test_random_start_outside_hazards_and_varied():
     assert float(jnp.std(starts[:, 0])) > 0.3
 
 
+def test_observed_start_is_in_the_obs_and_hidden_from_phi():
+    env = envs_mjx.make("nav2d_random_start_observed")
+    s = env.reset(jax.random.PRNGKey(3))
+    start = s.info["start_pos"]
+    assert env.observation_size == 4 and s.obs.shape == (4,)
+    np.testing.assert_array_equal(s.obs, jnp.concatenate([start, start]))
+    s = env.step(s, jnp.array([0.0, 1.0]))  # theta = pi: due west, a full step
+    np.testing.assert_allclose(s.obs[:2], start + jnp.array([-10 / 255, 0.0]), atol=1e-6)
+    np.testing.assert_array_equal(s.obs[2:], start)
+    assert env.phi_mask.tolist() == [True, True, False, False]
+
+
 def test_stack3_observation():
     env = envs_mjx.make("nav2d_stack3")
     s = env.reset(jax.random.PRNGKey(0))

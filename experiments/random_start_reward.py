@@ -1,0 +1,153 @@
+"""`nav2d_random_start_reward`: why HaSD's skills on the downstream task's random-start Nav2D are
+barely safer than LSD's (README, "Downstream goal reaching").
+
+The Nav2D teacher scores r_t = |p_t - p_0| + |p_t - p_{t-1}| - 1[hazard]. With a random start, p_0 is
+not in the observation, so r_psi(s, a) cannot represent the first (largest) term: the labels look
+noisy to the reward model and the hazard term, small beside it, is learned weakly. This experiment
+trains, per seed and at one scale:
+
+- `lsd`: LSD on nav2d_random_start (the reference hazard rate);
+- `hasd`: HaSD on nav2d_random_start (what nav2d_downstream trains);
+- `hasd_observed`: HaSD on nav2d_random_start_observed (p_0 appended to the observation, hidden from phi);
+- `hasd_fixed`: HaSD on nav2d (start at the origin, where |p_t - p_0| = |p_t| is observable);
+
+and reports, beside each run's skill metrics, the reward model's train accuracy on its labels and its
+hazard contrast: the mean r_psi (over uniform actions, p_0 at the origin where observed) on grid points
+inside the hazards minus on safe grid points in the same ring of radii (0.5, 0.92), so the radial trend
+of |p_t| does not count as hazard knowledge, in units of r_psi's spread over the safe points.
+
+    python -m experiments.random_start_reward --scale quick --seeds 3
+    make experiment NAME=nav2d_random_start_reward SCALE=quick SEEDS=3
+
+Writes results/nav2d_random_start_reward/<scale>/: metrics.csv (one row per variant x seed),
+summary.csv (mean and std over seeds), command.txt.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs_mjx import teachers
+from envs_mjx.nav2d import in_hazard
+from hasd_jax import preference, runner
+from hasd_jax.train import make_trainer, run_keys_and_alphas
+
+NAME = "nav2d_random_start_reward"
+VARIANTS = {  # variant: (env, method)
+    "lsd": ("nav2d_random_start", "lsd"),
+    "hasd": ("nav2d_random_start", "hasd"),
+    "hasd_observed": ("nav2d_random_start_observed", "hasd"),
+    "hasd_fixed": ("nav2d", "hasd"),
+}
+RING = (0.5, 0.92)  # the hazards' centres sit at radius 0.71, their discs span 0.51-0.91
+
+
+def grid_points(step: float = 0.025) -> np.ndarray:
+    """Points of a square grid inside the unit room."""
+    g = np.arange(-1.0, 1.0 + 1e-9, step)
+    xy = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    return xy[(xy**2).sum(-1) <= 1.0].astype(np.float32)
+
+
+def hazard_contrast(reward_fn: Callable[[jax.Array], jax.Array], obs_extra: int, key: jax.Array,
+                    actions: int = 64) -> dict[str, float]:
+    """r_psi on the ring's hazard points against its safe points (module docstring).
+
+    `reward_fn` maps concat(obs, action) of any leading shape to r; `obs_extra` zeros follow the
+    position in obs (an observed start at the origin).
+    """
+    xy = grid_points()
+    haz = np.asarray(in_hazard(jnp.asarray(xy), jnp.asarray(teachers.NAV2D_HAZARDS), teachers.NAV2D_HAZARD_RADIUS)) > 0
+    rad = np.sqrt((xy**2).sum(-1))
+    ring = (rad > RING[0]) & (rad < RING[1])
+    acts = jax.random.uniform(key, (actions, 2), minval=-1.0, maxval=1.0)
+    n = len(xy)
+    x = jnp.concatenate([jnp.broadcast_to(jnp.asarray(xy)[:, None], (n, actions, 2)),
+                         jnp.zeros((n, actions, obs_extra)), jnp.broadcast_to(acts[None], (n, actions, 2))], -1)
+    r = np.asarray(reward_fn(x)).mean(1)
+    safe = r[ring & ~haz]
+    diff = float(safe.mean() - r[ring & haz].mean())
+    return {"rpsi_ring_safe": float(safe.mean()), "rpsi_ring_hazard": float(r[ring & haz].mean()),
+            "rpsi_hazard_contrast": diff / max(float(safe.std()), 1e-8)}
+
+
+def reward_diagnostics(group: str) -> list[dict]:
+    """Per run of a finished HaSD group: train accuracy of its last session and its hazard contrast."""
+    cfg, runs = runner.load_group(group)
+    trainer = make_trainer(cfg)
+    init, _ = trainer.jitted()
+    restored = runner.restore_checkpoint(group, jax.eval_shape(init, *run_keys_and_alphas(cfg)))
+    if restored is None:
+        raise SystemExit(f"{NAME}: no checkpoint in {group}/checkpoints")
+    _, states = restored
+    extra = trainer.env.observation_size - 2
+    out = []
+    for i, r in enumerate(runs):
+        params = jax.tree.map(lambda x: x[i], states.reward.params)
+        c = hazard_contrast(lambda x: preference.predict(trainer.rew_m, params, x), extra, jax.random.PRNGKey(0))
+        out.append({"run": r["name"], "rpsi_accuracy": float(np.asarray(states.reward.accuracy)[i]), **c})
+    return out
+
+
+def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | None = None,
+               variants: tuple[str, ...] = tuple(VARIANTS)) -> list[dict]:
+    from experiments.nav2d import scale_config, train_eval, write_csv
+
+    out = os.path.join(runs, "experiments", scale)
+    rows = []
+    for v in variants:
+        env, method = VARIANTS[v]
+        cfg = scale_config(scale, env, method, seeds, steps)
+        got = train_eval(out, method, cfg)
+        diag = {d["run"]: d for d in reward_diagnostics(got[0]["group"])} if method == "hasd" else {}
+        rows += [{"variant": v, **row, **diag.get(row["run"], {})} for row in got]
+    write_csv(os.path.join(results, "metrics.csv"), rows)
+    keys = ("coverage", "alignment", "hazard_rate", "skills_in_hazard", "rpsi_accuracy", "rpsi_hazard_contrast")
+    summary = []
+    for v in variants:
+        vr = [r for r in rows if r["variant"] == v]
+        s = {"variant": v, "env": vr[0]["env"], "method": vr[0]["method"], "seeds": len(vr), "steps": vr[0]["steps"]}
+        for k in keys:
+            vals = [r[k] for r in vr if k in r]
+            if vals:
+                s[k], s[k + "_std"] = float(np.mean(vals)), float(np.std(vals))
+        summary.append(s)
+    write_csv(os.path.join(results, "summary.csv"), summary)
+    return summary
+
+
+def main(argv: list[str] | None = None, prog: str = "experiments.random_start_reward") -> int:
+    from experiments.nav2d import prepare_results
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] != [NAME]:
+        argv = [NAME] + argv
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", choices=(NAME,))
+    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"))
+    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")
+    p.add_argument("--results", default=None, help=f"default: results/{NAME}/<scale>")
+    p.add_argument("--runs", default="runs")
+    p.add_argument("--steps", type=int, default=None, help="env steps per run instead of the preset's")
+    p.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {', '.join(VARIANTS)}")
+    a = p.parse_args(argv)
+    variants = tuple(v for v in a.variants.split(",") if v)
+    bad = [v for v in variants if v not in VARIANTS]
+    if bad or not variants:
+        p.error(f"--variants: unknown {bad[0] if bad else 'empty'}; choose from {', '.join(VARIANTS)}")
+    seeds, results = prepare_results(p, a, prog, argv)
+    for s in experiment(a.scale, seeds, results, a.runs, a.steps, variants):
+        print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in s.items()
+                       if not k.endswith("_std")), flush=True)
+    print(f"wrote {results}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
