@@ -97,13 +97,17 @@ def train_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
         evaluate.write_json(os.path.join(group, DONE), {"steps": cfg.steps})
     rows = []
     for name, m in res.items():
-        base = {"tag": tag, "run": name, "method": cfg.method, "env": cfg.env, "seed": m["seed"], "steps": cfg.steps}
+        base = {"tag": tag, "run": name, "method": cfg.method, "env": cfg.env, "seed": m["seed"], "steps": cfg.steps,
+                **{k: m[k] for k in REWARD_MODEL_KEYS if k in m}}  # one reward model per run, for every alpha
         if "per_alpha" in m:
             for a, pm in m["per_alpha"].items():
                 rows.append({**base, "alpha": float(a), **_scalars(pm), "group": group})
         else:
             rows.append({**base, "alpha": m["alpha"], **_scalars(m), "group": group})
     return rows
+
+
+REWARD_MODEL_KEYS = ("rpsi_pair_agreement", "rpsi_return_corr")  # runner.evaluate_group, methods with r_psi
 
 
 def _scalars(m: dict) -> dict:

@@ -11,7 +11,8 @@ trains, per seed and at one scale:
 - `hasd_observed`: HaSD on nav2d_random_start_observed (p_0 appended to the observation, hidden from phi);
 - `hasd_fixed`: HaSD on nav2d (start at the origin, where |p_t - p_0| = |p_t| is observable);
 
-and reports, beside each run's skill metrics, the reward model's train accuracy on its labels and its
+and reports, beside each run's skill metrics, the reward model's train accuracy on its labels, its
+agreement with the teacher on fresh buffer pairs (`preference.pair_agreement`, in every evaluation), and its
 hazard contrast: the mean r_psi (over uniform actions, p_0 at the origin where observed) on grid points
 inside the hazards minus on safe grid points in the same ring of radii (0.5, 0.92), so the radial trend
 of |p_t| does not count as hazard knowledge, in units of r_psi's spread over the safe points.
@@ -108,7 +109,8 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
         diag = {d["run"]: d for d in reward_diagnostics(got[0]["group"])} if method == "hasd" else {}
         rows += [{"variant": v, **row, **diag.get(row["run"], {})} for row in got]
     write_csv(os.path.join(results, "metrics.csv"), rows)
-    keys = ("coverage", "alignment", "hazard_rate", "skills_in_hazard", "rpsi_accuracy", "rpsi_hazard_contrast")
+    keys = ("coverage", "alignment", "hazard_rate", "skills_in_hazard", "rpsi_accuracy", "rpsi_pair_agreement",
+            "rpsi_hazard_contrast")
     summary = []
     for v in variants:
         vr = [r for r in rows if r["variant"] == v]

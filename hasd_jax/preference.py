@@ -185,6 +185,28 @@ def train_reward(m: RewardModules, params, opt, data: PrefData, key: jax.Array):
     return p, o, acc, epochs
 
 
+def pair_agreement(m: RewardModules, params, buf: replay.Replay, key: jax.Array, teacher: Callable,
+                   pairs: int = 2048) -> dict[str, jax.Array]:
+    """How well r_psi has learned the ground truth, on fresh segment pairs from the buffer's newest
+    episodes (the distribution the teacher labels): the fraction of pairs that r_psi orders as `teacher`
+    does (pairs the teacher ties are left out; chance is 0.5), and the correlation of the segment returns.
+
+    The train accuracy only says that r_psi fits the labels it was given; this says whether it ranks
+    unseen behaviour the way the preference does.
+    """
+    segs = replay.sample_segments(buf, key, 2 * pairs, m.cfg.segment, m.cfg.recent_episodes)
+    pred = jnp.sum(predict(m, params, jnp.concatenate([segs["obs"], segs["action"]], -1)), -1)
+    true = jnp.sum(teacher(segs["feats"]), -1)
+    d_pred, d_true = pred[:pairs] - pred[pairs:], true[:pairs] - true[pairs:]
+    ranked = jnp.abs(d_true) > 1e-6
+    # a pair r_psi ties counts half, as its Bradley-Terry probability 0.5 does: a constant r_psi scores 0.5
+    score = jnp.where(d_pred == 0, 0.5, (jnp.sign(d_pred) == jnp.sign(d_true)).astype(jnp.float32))
+    agree = jnp.sum(jnp.where(ranked, score, 0.0)) / jnp.maximum(jnp.sum(ranked), 1)
+    pc, tc = pred - jnp.mean(pred), true - jnp.mean(true)
+    corr = jnp.sum(pc * tc) / jnp.sqrt(jnp.sum(pc**2) * jnp.sum(tc**2) + 1e-12)
+    return {"rpsi_pair_agreement": agree, "rpsi_return_corr": corr}
+
+
 def propose_queries(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array):
     """Candidate pairs from the buffer, narrowed to `queries` by the selection rule.
 

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hasd_jax import evaluate, plots, sharding
+from hasd_jax import evaluate, plots, preference, sharding
 from hasd_jax.config import CDPConfig, ConfigError, FeedbackConfig, SACConfig, SkillConfig, TrainConfig, validate
 from hasd_jax.train import Trainer, make_trainer, run_keys_and_alphas, run_table, summarise
 
@@ -434,6 +434,18 @@ def _reward_view(reward: Any) -> Any:
                                  data=types.SimpleNamespace(valid=v["valid"]))
 
 
+def _reward_agreement(trainer: Trainer, states: Any, runs: int) -> dict[str, np.ndarray]:
+    """Per run: how r_psi ranks fresh buffer segments against the env's ground truth
+    (`preference.pair_agreement`); {} for methods without a reward model or across hosts (the
+    buffers are not all on this one); NaN for a run cut before its first session."""
+    if not trainer.method.reward_model or jax.process_count() > 1:
+        return {}
+    fn = jax.jit(jax.vmap(lambda p, b, k: preference.pair_agreement(trainer.rew_m, p, b, k, trainer.gt_teacher)))
+    out = fn(states.reward.params, states.buf, jax.random.split(jax.random.PRNGKey(30_000), runs))
+    sessions = np.asarray(sharding.to_host(states.reward.sessions))
+    return {k: np.where(sessions > 0, np.asarray(sharding.to_host(v)), np.nan) for k, v in out.items()}
+
+
 def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = None,
                    alphas: tuple[float, ...] | None = None, devices: int | None = None,
                    sample_actions: bool = False) -> dict[str, dict]:
@@ -456,6 +468,7 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         if restored is None:
             raise ConfigError(f"no checkpoint in {group}/checkpoints to evaluate")
         trained_steps, states = restored  # a run cut short is evaluated at its last checkpoint
+    agreement = _reward_agreement(trainer, states, len(runs))
     actors = _host_actors(states)
     if actors is None:
         return {}
@@ -479,6 +492,7 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         metrics = evaluate.metrics_from_rollouts(merged, trainer.env.room)
         if eval_alphas is not None:
             metrics["per_alpha"] = {f"{a:g}": evaluate.metrics_from_rollouts(p, trainer.env.room) for a, p in parts}
+        metrics.update({k: float(v[i]) for k, v in agreement.items()})
         metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], "alpha": r["alpha"],
                         "steps": int(trained_steps), "configured_steps": cfg.steps})
         metrics["actions"] = "sampled" if sample_actions else "mean"

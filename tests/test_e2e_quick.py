@@ -40,6 +40,8 @@ def test_quick_lsd_and_hasd(tmp_path):
     assert lsd_m["coverage"] > 3 * rand
     assert hasd_m["coverage"] > 2 * rand
     assert hasd_m["hazard_rate"] < lsd_m["hazard_rate"]
+    # the reward model ranks fresh buffer pairs as the teacher does, well above chance (0.5)
+    assert hasd_m["rpsi_pair_agreement"] > 0.65 and hasd_m["rpsi_return_corr"] > 0.3
     # the run directory of DESIGN section 5
     run = os.path.join(hasd_group, "s0_a0.2")
     for f in ("config.json", "metrics.jsonl", "eval/rollouts.npz", "eval/metrics.json", "plots/skills.png",

@@ -65,3 +65,31 @@ def test_disagreement_selection_prefers_uncertain_pairs():
     assert chosen.min() >= rest.max() - 1e-7
     first = preference.select_queries(m, s.params, jax.random.PRNGKey(3), x, jnp.array(True))
     assert set(np.asarray(first).tolist()) != set(np.asarray(idx).tolist())  # first session: uniform
+
+
+def test_pair_agreement_known_answers():
+    """r_psi = w * obs[0] against a teacher that scores the same obs[0]: every pair ordered as the
+    teacher orders it (w > 0), or every pair reversed (w < 0); ties left out."""
+    from types import SimpleNamespace
+
+    from hasd_jax import replay
+
+    C, T = 6, 30
+    buf = replay.init_replay(C, T, obs_dim=2, act_dim=1, z_dim=2, feat_shapes={"v": ()}, num_envs=1)
+    obs = jax.random.normal(jax.random.PRNGKey(0), (C, T + 1, 2))
+    buf = buf.replace(obs=obs, feats={"v": obs[:, :-1, 0]}, episodes=jnp.asarray(C, jnp.int32))
+
+    class Linear:  # the ensemble's interface: (E, ..., 1) per-member rewards
+        def apply(self, w, x):
+            return (w * x[..., :1])[None]
+
+    m = SimpleNamespace(net=Linear(), cfg=FeedbackConfig(segment=5, recent_episodes=100))
+    teacher = lambda f: f["v"]  # noqa: E731
+    up = preference.pair_agreement(m, 1.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
+    down = preference.pair_agreement(m, -1.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
+    assert float(up["rpsi_pair_agreement"]) == 1.0 and float(up["rpsi_return_corr"]) == pytest.approx(1.0, abs=1e-5)
+    assert float(down["rpsi_pair_agreement"]) == 0.0
+    assert float(down["rpsi_return_corr"]) == pytest.approx(-1.0, abs=1e-5)
+    # a constant r_psi ties every pair: half credit each, chance level
+    flat = preference.pair_agreement(m, 0.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
+    assert float(flat["rpsi_pair_agreement"]) == 0.5
