@@ -37,7 +37,6 @@ import numpy as np
 from envs_mjx import teachers
 from envs_mjx.nav2d import in_hazard
 from hasd_jax import preference, runner
-from hasd_jax.train import make_trainer, run_keys_and_alphas
 
 NAME = "nav2d_random_start_reward"
 VARIANTS = {  # variant: (env, method)
@@ -80,13 +79,10 @@ def hazard_contrast(reward_fn: Callable[[jax.Array], jax.Array], obs_extra: int,
 
 def reward_diagnostics(group: str) -> list[dict]:
     """Per run of a finished HaSD group: train accuracy of its last session and its hazard contrast."""
-    cfg, runs = runner.load_group(group)
-    trainer = make_trainer(cfg)
-    init, _ = trainer.jitted()
-    restored = runner.restore_checkpoint(group, jax.eval_shape(init, *run_keys_and_alphas(cfg)))
+    restored = runner.restore_group(group)
     if restored is None:
         raise SystemExit(f"{NAME}: no checkpoint in {group}/checkpoints")
-    _, states = restored
+    _, runs, trainer, _, states = restored
     extra = trainer.env.observation_size - 2
     out = []
     for i, r in enumerate(runs):

@@ -176,16 +176,11 @@ def skills_from_states(trainer, states, name: str | None = None, alpha: float = 
 def skills_from_group(group: str, name: str | None = None, alpha: float = 0.2, require_complete: bool = True) -> SkillSet:
     """Restore a run group's last checkpoint (any method trained with `make train`) as a SkillSet."""
     from hasd_jax import runner
-    from hasd_jax.train import make_trainer, run_keys_and_alphas
 
-    cfg, _ = runner.load_group(group)
-    trainer = make_trainer(cfg)
-    init, _ = trainer.jitted()
-    abstract = jax.eval_shape(init, *run_keys_and_alphas(cfg))
-    restored = runner.restore_checkpoint(group, abstract)
+    restored = runner.restore_group(group)
     if restored is None:
         raise ConfigError(f"no checkpoint in {group}/checkpoints to take skills from")
-    step, states = restored
+    cfg, _, trainer, step, states = restored
     if require_complete and step < cfg.steps:
         raise ConfigError(f"skills in {group} are trained to step {step} of {cfg.steps}; finish the run first")
     sk = skills_from_states(trainer, states, name, alpha)

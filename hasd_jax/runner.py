@@ -289,6 +289,17 @@ def _restore_target(group: str, init: Any, keys: jax.Array, alphas: jax.Array, r
     return abstract
 
 
+def restore_group(group: str) -> tuple[TrainConfig, list[dict], Trainer, int, Any] | None:
+    """(config, run table, trainer, step, states) of a group's last checkpoint on this one device,
+    for reading a group outside training (its skills, its reward models); None without a checkpoint.
+    A checkpoint written sharded is brought onto this device (`_restore_target`)."""
+    cfg, runs = load_group(group)
+    trainer = make_trainer(cfg)
+    init, _ = trainer.jitted()
+    restored = restore_checkpoint(group, _restore_target(group, init, *run_keys_and_alphas(cfg), None))
+    return None if restored is None else (cfg, runs, trainer, *restored)
+
+
 def train_group(group: str, resume: bool = False, progress: bool = True, stop_after_chunks: int | None = None,
                 live: Any = None, devices: int | None = None) -> Any:
     """Train (or continue) every run of a group directory, chunk by chunk.
