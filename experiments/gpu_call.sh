@@ -12,6 +12,8 @@
 #   STAGES="train"  JOBS="env:method:preset:steps:seeds[:alphas] ..."  training processes (concurrent;
 #                   SEQUENTIAL=1: one at a time, wall-clock per job in $OUT/timing.tsv)
 #   STAGES="exp"    EXPS="name:scale ..."  experiments (experiments.nav2d), concurrently
+#   STAGES="downstream" DS_ARGS="--scale paper ..." DS_SKILLS="hasd=nav2d_random_start/hasd/paper ..."
+#                   experiments.downstream on skill groups under $RUNS -> results/nav2d_downstream/ in results.tgz
 set -uo pipefail
 OUT=${OUT:-out}; mkdir -p "$OUT"
 python -m pip install -q --no-deps --no-index .whl/*.whl 2>&1 | grep -v "Running pip as" | tail -3
@@ -91,6 +93,14 @@ for STAGE in ${STAGES:-bench}; do
     done
     wait
     for J in ${JOBS}; do IFS=: read -r E M P S SEEDS ALPHAS <<< "$J"; tail -n 4 "$OUT/train_${E}_${M}_${P}.log"; done ;;
+  downstream)
+    # experiments.downstream (nav2d_downstream) with DS_ARGS; DS_SKILLS="method=group ..." takes each method's skills
+    # from a group under $RUNS (e.g. trained by the train stage before it) -> $RUNS/results/nav2d_downstream.
+    T=$(capped ${DS_TIMEOUT:-400}); SK=()
+    for S in ${DS_SKILLS:-}; do SK+=(--skills "${S%%=*}=$RUNS/${S#*=}"); done
+    timeout $T python -m experiments.downstream nav2d_downstream ${DS_ARGS:-} "${SK[@]}" --runs "$RUNS" \
+      --results "$RUNS/results/nav2d_downstream" > "$OUT/downstream.log" 2>&1
+    tail -n 8 "$OUT/downstream.log" ;;
   exp)
     N=$(echo ${EXPS} | wc -w); FRAC=$(python -c "print(round(0.9/$N, 3))")
     for X in ${EXPS}; do
