@@ -36,7 +36,7 @@ import numpy as np
 
 from envs_mjx import teachers
 from envs_mjx.nav2d import in_hazard
-from hasd_jax import preference, runner
+from hasd_jax import preference, replay, runner
 
 NAME = "nav2d_random_start_reward"
 VARIANTS = {  # variant: (env, method)
@@ -77,18 +77,55 @@ def hazard_contrast(reward_fn: Callable[[jax.Array], jax.Array], obs_extra: int,
             "rpsi_hazard_contrast": diff / max(float(safe.std()), 1e-8)}
 
 
+def _start_term_by_bin(pos: np.ndarray, dist: np.ndarray, bins: int) -> tuple[np.ndarray, Callable]:
+    """Mean of |p_t - p_0| per square bin of p_t over [-1, 1]^2, and the bin index function."""
+    def index(p: np.ndarray) -> np.ndarray:
+        ij = np.clip(((p + 1.0) / 2.0 * bins).astype(int), 0, bins - 1)
+        return ij[..., 0] * bins + ij[..., 1]
+    i = index(pos)
+    count = np.bincount(i, minlength=bins * bins)
+    mean = np.bincount(i, weights=dist, minlength=bins * bins) / np.maximum(count, 1)
+    return np.where(count > 0, mean, dist.mean()), index
+
+
+def start_blind_ceiling(buf, key: jax.Array, segment: int, recent: int, pairs: int = 2048,
+                        bins: int = 20) -> dict[str, float]:
+    """The best agreement with the Nav2D teacher that a reward blind to p_0 can reach on this buffer.
+
+    The teacher's |p_t - p_{t-1}| and 1[hazard] terms are functions of (s, a); |p_t - p_0| is not
+    when p_0 is not observed. Its best (least-squares) stand-in from p_t alone is its mean given p_t,
+    estimated here per 0.1 x 0.1 bin from the buffer's newest episodes. That reward, scored on fresh
+    pairs as `preference.pair_agreement` scores r_psi, estimates what an r_psi(s, a) can learn here at
+    best (a least-squares stand-in need not be the best ranker, but no r(s, a) sees more of the start
+    term). From the fixed start it is about 1: p_0 = 0, and the bin mean is |p_t| up to the bin width.
+    """
+    k_fit, k_eval = jax.random.split(key)
+    fit = jax.device_get(replay.sample_segments(buf, k_fit, 4 * pairs, segment, recent)["feats"])
+    pos = fit["pos"].reshape(-1, 2)
+    table, index = _start_term_by_bin(pos, np.linalg.norm(pos - fit["start_pos"].reshape(-1, 2), axis=-1), bins)
+    f = jax.device_get(replay.sample_segments(buf, k_eval, 2 * pairs, segment, recent)["feats"])
+    blind = table[index(f["pos"])] + np.linalg.norm(f["pos"] - f["prev_pos"], axis=-1) - f["cost"]
+    got = preference.ranking_agreement(jnp.asarray(blind.sum(-1)), jnp.sum(teachers.nav2d(f), -1))
+    return {"blind_ceiling_agreement": float(got["rpsi_pair_agreement"]),
+            "blind_ceiling_corr": float(got["rpsi_return_corr"])}
+
+
 def reward_diagnostics(group: str) -> list[dict]:
-    """Per run of a finished HaSD group: train accuracy of its last session and its hazard contrast."""
+    """Per run of a finished HaSD group: train accuracy of its last session, its hazard contrast and
+    the start-blind agreement ceiling on its buffer."""
     restored = runner.restore_group(group)
     if restored is None:
         raise SystemExit(f"{NAME}: no checkpoint in {group}/checkpoints")
     _, runs, trainer, _, states = restored
     extra = trainer.env.observation_size - 2
+    fcfg = trainer.rew_m.cfg
     out = []
     for i, r in enumerate(runs):
         params = jax.tree.map(lambda x: x[i], states.reward.params)
         c = hazard_contrast(lambda x: preference.predict(trainer.rew_m, params, x), extra, jax.random.PRNGKey(0))
-        out.append({"run": r["name"], "rpsi_accuracy": float(np.asarray(states.reward.accuracy)[i]), **c})
+        ceiling = start_blind_ceiling(jax.tree.map(lambda x: x[i], states.buf), jax.random.PRNGKey(1),
+                                      fcfg.segment, fcfg.recent_episodes)
+        out.append({"run": r["name"], "rpsi_accuracy": float(np.asarray(states.reward.accuracy)[i]), **c, **ceiling})
     return out
 
 
@@ -106,7 +143,7 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
         rows += [{"variant": v, **row, **diag.get(row["run"], {})} for row in got]
     write_csv(os.path.join(results, "metrics.csv"), rows)
     keys = ("coverage", "alignment", "hazard_rate", "skills_in_hazard", "rpsi_accuracy", "rpsi_pair_agreement",
-            "rpsi_hazard_contrast")
+            "rpsi_hazard_contrast", "blind_ceiling_agreement")
     summary = []
     for v in variants:
         vr = [r for r in rows if r["variant"] == v]

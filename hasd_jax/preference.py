@@ -196,7 +196,14 @@ def pair_agreement(m: RewardModules, params, buf: replay.Replay, key: jax.Array,
     """
     segs = replay.sample_segments(buf, key, 2 * pairs, m.cfg.segment, m.cfg.recent_episodes)
     pred = jnp.sum(predict(m, params, jnp.concatenate([segs["obs"], segs["action"]], -1)), -1)
-    true = jnp.sum(teacher(segs["feats"]), -1)
+    return ranking_agreement(pred, jnp.sum(teacher(segs["feats"]), -1))
+
+
+def ranking_agreement(pred: jax.Array, true: jax.Array) -> dict[str, jax.Array]:
+    """Segment returns (2P,) of a model and of the teacher, paired as [:P] against [P:]: the fraction of
+    pairs the model orders as the teacher does (teacher ties left out, model ties count half) and the
+    correlation of the returns (`pair_agreement`)."""
+    pairs = pred.shape[0] // 2
     d_pred, d_true = pred[:pairs] - pred[pairs:], true[:pairs] - true[pairs:]
     ranked = jnp.abs(d_true) > 1e-6
     # a pair r_psi ties counts half, as its Bradley-Terry probability 0.5 does: a constant r_psi scores 0.5

@@ -225,3 +225,34 @@ def test_random_start_reward_smoke(tmp_path):
     assert by["hasd_observed"]["env"] == "nav2d_random_start_observed"
     rows = (tmp_path / "res" / "metrics.csv").read_text().splitlines()
     assert len(rows) == 3 and rows[0].startswith("variant,")
+
+
+def _walk_buffer(key, starts: np.ndarray, horizon: int = 40) -> "object":
+    """A buffer of straight-line walks, one episode per start, each in its own random direction."""
+    from hasd_jax import replay
+
+    n = len(starts)
+    ang = np.asarray(jax.random.uniform(key, (n,), maxval=2 * np.pi))
+    step = 0.02 * np.stack([np.cos(ang), np.sin(ang)], -1)
+    pos = starts[:, None] + step[:, None] * np.arange(1, horizon + 1)[None, :, None]
+    prev = np.concatenate([starts[:, None], pos[:, :-1]], 1)
+    feats = {"pos": pos, "prev_pos": prev, "start_pos": np.broadcast_to(starts[:, None], pos.shape),
+             "cost": np.zeros(pos.shape[:2])}
+    buf = replay.init_replay(n + 1, horizon, 2, 2, 2, {"pos": (2,), "prev_pos": (2,), "start_pos": (2,),
+                                                       "cost": ()}, num_envs=1)
+    full = {k: buf.feats[k].at[:n].set(jnp.asarray(v, jnp.float32)) for k, v in feats.items()}
+    return buf.replace(feats=full, episodes=jnp.asarray(n + 1, jnp.int32))
+
+
+def test_start_blind_ceiling_known_answers():
+    """From a fixed start the p_0-blind stand-in is |p_t| up to the bin width, so it ranks almost every
+    pair as the teacher; from random starts (walks of equal speed, so the step term ties) it cannot see
+    the start term that decides the pairs, and its agreement falls well short of 1."""
+    from experiments.random_start_reward import start_blind_ceiling
+
+    n, key = 400, jax.random.PRNGKey(3)
+    fixed = start_blind_ceiling(_walk_buffer(key, np.zeros((n, 2))), jax.random.PRNGKey(0), 10, n, pairs=512)
+    assert fixed["blind_ceiling_agreement"] > 0.95 and fixed["blind_ceiling_corr"] > 0.95
+    starts = np.asarray(jax.random.uniform(jax.random.PRNGKey(4), (n, 2), minval=-0.6, maxval=0.6))
+    rand = start_blind_ceiling(_walk_buffer(key, starts), jax.random.PRNGKey(0), 10, n, pairs=512)
+    assert 0.3 < rand["blind_ceiling_agreement"] < 0.8
