@@ -26,6 +26,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shlex
 import sys
 
 import jax
@@ -245,7 +246,7 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
         results = a.results or os.path.join("results", a.name, a.scale)
         os.makedirs(results, exist_ok=True)
         with open(os.path.join(results, "command.txt"), "w") as f:
-            f.write(f"python -m {prog} " + " ".join(argv) + "\n")
+            f.write(f"python -m {prog} " + shlex.join(argv) + "\n")
         summary = experiment(a.scale, seeds, results, a.runs, methods, given, a.reuse_skills, a.steps,
                              a.skill_steps)
     except ConfigError as e:

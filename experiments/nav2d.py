@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import shlex
 import sys
 from typing import Any
 
@@ -271,7 +272,7 @@ def prepare_results(p: argparse.ArgumentParser, a: argparse.Namespace, prog: str
     results = a.results or os.path.join("results", a.name, tag)
     os.makedirs(results, exist_ok=True)
     with open(os.path.join(results, "command.txt"), "w") as f:
-        f.write(f"python -m {prog} " + " ".join(argv) + "\n")
+        f.write(f"python -m {prog} " + shlex.join(argv) + "\n")
     return seeds, results
 
 

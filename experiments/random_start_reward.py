@@ -19,6 +19,8 @@ of |p_t| does not count as hazard knowledge, in units of r_psi's spread over the
 
     python -m experiments.random_start_reward --scale quick --seeds 3
     make experiment NAME=nav2d_random_start_reward SCALE=quick SEEDS=3
+    python -m experiments.random_start_reward --scale quick --seeds 3 --variants hasd \
+        --set "feedback.hidden=(256,256,256)" feedback.queries=256 --tag labels1536   # paper-sized r_psi, more labels
 
 Writes results/nav2d_random_start_reward/<scale>/: metrics.csv (one row per variant x seed),
 summary.csv (mean and std over seeds), command.txt.
@@ -130,15 +132,18 @@ def reward_diagnostics(group: str) -> list[dict]:
 
 
 def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | None = None,
-               variants: tuple[str, ...] = tuple(VARIANTS)) -> list[dict]:
+               variants: tuple[str, ...] = tuple(VARIANTS), overrides: dict | None = None,
+               tag: str = "") -> list[dict]:
+    """Train (or reuse) each variant's group and write the tables. `overrides` (config keys, as train's
+    --set) go to every variant; their groups are named <method>_<tag>, so the preset's groups stay."""
     from experiments.nav2d import scale_config, train_eval, write_csv
 
     out = os.path.join(runs, "experiments", scale)
     rows = []
     for v in variants:
         env, method = VARIANTS[v]
-        cfg = scale_config(scale, env, method, seeds, steps)
-        got = train_eval(out, method, cfg)
+        cfg = scale_config(scale, env, method, seeds, steps, **(overrides or {}))
+        got = train_eval(out, f"{method}_{tag}" if tag else method, cfg)
         diag = {d["run"]: d for d in reward_diagnostics(got[0]["group"])} if method == "hasd" else {}
         rows += [{"variant": v, **row, **diag.get(row["run"], {})} for row in got]
     write_csv(os.path.join(results, "metrics.csv"), rows)
@@ -171,13 +176,33 @@ def main(argv: list[str] | None = None, prog: str = "experiments.random_start_re
     p.add_argument("--runs", default="runs")
     p.add_argument("--steps", type=int, default=None, help="env steps per run instead of the preset's")
     p.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {', '.join(VARIANTS)}")
+    p.add_argument("--set", nargs="*", default=(), metavar="KEY=VALUE",
+                   help="config overrides for every variant, as train's --set; needs --tag")
+    p.add_argument("--tag", default="", help="names the overridden groups (<method>_<tag>) and the results "
+                                             "(results/<name>/<scale>_<tag>)")
     a = p.parse_args(argv)
     variants = tuple(v for v in a.variants.split(",") if v)
     bad = [v for v in variants if v not in VARIANTS]
     if bad or not variants:
         p.error(f"--variants: unknown {bad[0] if bad else 'empty'}; choose from {', '.join(VARIANTS)}")
-    seeds, results = prepare_results(p, a, prog, argv)
-    for s in experiment(a.scale, seeds, results, a.runs, a.steps, variants):
+    if a.set and not a.tag:
+        p.error("--set needs --tag, so the changed runs do not replace the preset's groups and results")
+    if a.tag and not a.tag.replace("_", "").replace("-", "").isalnum():
+        p.error(f"--tag must be letters, digits, '-' or '_', got {a.tag!r}")
+    from hasd_jax.cli import parse_overrides
+    from hasd_jax.config import ConfigError
+
+    try:
+        overrides = parse_overrides(tuple(a.set))
+    except ConfigError as e:
+        p.error(str(e))
+    seeds, results = prepare_results(p, a, prog, argv, suffix=f"_{a.tag}" if a.tag else "")
+    try:
+        summary = experiment(a.scale, seeds, results, a.runs, a.steps, variants, overrides, a.tag)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for s in summary:
         print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in s.items()
                        if not k.endswith("_std")), flush=True)
     print(f"wrote {results}")

@@ -256,3 +256,14 @@ def test_start_blind_ceiling_known_answers():
     starts = np.asarray(jax.random.uniform(jax.random.PRNGKey(4), (n, 2), minval=-0.6, maxval=0.6))
     rand = start_blind_ceiling(_walk_buffer(key, starts), jax.random.PRNGKey(0), 10, n, pairs=512)
     assert 0.3 < rand["blind_ceiling_agreement"] < 0.8
+
+
+def test_random_start_reward_set_needs_tag(tmp_path, capsys):
+    """Overrides without a tag would replace the preset's groups and results: refused in one line."""
+    from experiments import random_start_reward as rsr
+
+    with pytest.raises(SystemExit) as e:
+        rsr.main(["--set", "feedback.queries=256", "--results", str(tmp_path / "r")])
+    assert e.value.code == 2 and "--set needs --tag" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        rsr.main(["--set", "feedback.queries=256", "--tag", "../x", "--results", str(tmp_path / "r")])
