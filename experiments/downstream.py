@@ -199,6 +199,7 @@ def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[s
                                                                            "seeds": list(s.seeds),
                                                                            "group": extra[s.name]["skill_group"]}
                                                                   for s in sets}})
+    os.makedirs(out, exist_ok=True)  # not there yet when every method's skills were given
     np.savez_compressed(os.path.join(out, "downstream_eval.npz"),
                         **{f"{m}_{p}_{k}": np.asarray(v) for m, d in res.items() for p in ("meta", "random")
                            for k, v in d[p].items() if k != "xy"})

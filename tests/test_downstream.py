@@ -182,6 +182,11 @@ def test_experiment_smoke_end_to_end(tmp_path):
     a = ds.skill_action(sk.actor, {"actor": jax.tree.map(lambda x: x[0], sk.params)}, xy[:, 0], z, False)
     nxt = jax.vmap(envs_mjx.make("nav2d_random_start").move)(xy[:, 0], a)[0]
     np.testing.assert_allclose(np.asarray(nxt), np.asarray(xy[:, 1]), atol=1e-5)
+    # every method's skills given: nothing is trained under the new --runs, and the tables still come out
+    res2 = tmp_path / "results2"
+    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--methods", "lsd", "--skills", f"lsd={group}",
+                       "--results", str(res2), "--runs", str(tmp_path / "runs2")]) == 0
+    assert os.path.isfile(res2 / "figure.png") and len(list(csv.DictReader(open(res2 / "metrics.csv")))) == 1
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", "lsd"]) == 2
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", f"lsd={tmp_path}/nothing"]) == 2
 
