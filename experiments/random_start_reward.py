@@ -22,7 +22,7 @@ of |p_t| does not count as hazard knowledge, in units of r_psi's spread over the
     python -m experiments.random_start_reward --scale quick --seeds 3 --variants hasd \
         --set "feedback.hidden=(256,256,256)" feedback.queries=256 --tag labels1536   # paper-sized r_psi, more labels
 
-Writes results/nav2d_random_start_reward/<scale>/: metrics.csv (one row per variant x seed),
+Writes results/nav2d_random_start_reward/<scale>[_<tag>]/: metrics.csv (one row per variant x seed),
 summary.csv (mean and std over seeds), command.txt.
 """
 from __future__ import annotations
@@ -92,7 +92,7 @@ def _start_term_by_bin(pos: np.ndarray, dist: np.ndarray, bins: int) -> tuple[np
 
 def start_blind_ceiling(buf, key: jax.Array, segment: int, recent: int, pairs: int = 2048,
                         bins: int = 20) -> dict[str, float]:
-    """The best agreement with the Nav2D teacher that a reward blind to p_0 can reach on this buffer.
+    """About the best agreement with the Nav2D teacher that a reward blind to p_0 can reach on this buffer.
 
     The teacher's |p_t - p_{t-1}| and 1[hazard] terms are functions of (s, a); |p_t - p_0| is not
     when p_0 is not observed. Its best (least-squares) stand-in from p_t alone is its mean given p_t,
