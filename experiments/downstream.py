@@ -178,12 +178,12 @@ def figure(path: str, sets: list[ds.SkillSet], res: dict[str, dict], summary: li
 
 def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[str, ...],
                given: dict[str, str], reuse: bool, meta_steps: int | None = None,
-               skill_steps: int | None = None) -> list[dict]:
+               skill_steps: int | None = None, meta_seed: int | None = None) -> list[dict]:
     import envs_mjx
 
     from experiments.nav2d import write_csv
 
-    dcfg = ds.make_downstream_config(scale, steps=meta_steps)
+    dcfg = ds.make_downstream_config(scale, steps=meta_steps, seed=meta_seed)
     out = os.path.join(runs, "experiments", "nav2d_downstream", scale)
     sets, extra = [], {}
     for m in methods:
@@ -234,6 +234,9 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
     p.add_argument("--reuse-skills", action="store_true", help="reuse this experiment's finished skill groups")
     p.add_argument("--steps", type=int, default=None, help="meta-controller env steps (default: the scale's)")
     p.add_argument("--skill-steps", type=int, default=None, help="skill-training env steps (default: the scale's)")
+    p.add_argument("--meta-seed", type=int, default=None,
+                   help="first meta-controller seed (default 0; run j of every method uses it + j, and it "
+                        "also draws the evaluation's starts and goals)")
     a = p.parse_args(argv)
     try:
         methods = tuple(m for m in a.methods.split(",") if m)
@@ -248,8 +251,10 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
         os.makedirs(results, exist_ok=True)
         with open(os.path.join(results, "command.txt"), "w") as f:
             f.write(f"python -m {prog} " + shlex.join(argv) + "\n")
+        if a.meta_seed is not None and a.meta_seed < 0:
+            raise ConfigError("--meta-seed must be >= 0")
         summary = experiment(a.scale, seeds, results, a.runs, methods, given, a.reuse_skills, a.steps,
-                             a.skill_steps)
+                             a.skill_steps, a.meta_seed)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -185,8 +185,10 @@ def test_experiment_smoke_end_to_end(tmp_path):
     # every method's skills given: nothing is trained under the new --runs, and the tables still come out
     res2 = tmp_path / "results2"
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--methods", "lsd", "--skills", f"lsd={group}",
-                       "--results", str(res2), "--runs", str(tmp_path / "runs2")]) == 0
-    assert os.path.isfile(res2 / "figure.png") and len(list(csv.DictReader(open(res2 / "metrics.csv")))) == 1
+                       "--meta-seed", "5", "--results", str(res2), "--runs", str(tmp_path / "runs2")]) == 0
+    (row2,) = list(csv.DictReader(open(res2 / "metrics.csv")))
+    assert os.path.isfile(res2 / "figure.png") and row2["meta_seed"] == "5"
+    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--meta-seed", "-1"]) == 2
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", "lsd"]) == 2
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", f"lsd={tmp_path}/nothing"]) == 2
 
