@@ -10,7 +10,8 @@ goal-achievement rate (score) and hazard steps per episode (cost) per skill-disc
    experiments' smoke overrides, quick = the quick preset, paper = the appendix preset, 1M steps).
    `--skills lsd=runs/nav2d_random_start/lsd/<name>` takes a method's skills from an existing run
    group instead (its last checkpoint); `--reuse-skills` reuses this experiment's own finished groups;
-   `--skill-steps N` / `--steps N` shorten skill / meta-controller training (say so when reporting).
+   `--skill-steps N` / `--steps N` shorten skill / meta-controller training (say so when reporting);
+   `--meta-seed N` starts the meta-controllers (and the evaluation goals) at another seed.
 2. Meta-controllers: `hasd_jax.downstream` (SAC+TQC; paper scale = the appendix's downstream table),
    one per skill run, all methods vmapped in one scan when their actors have the same shapes.
 3. Evaluation: `eval_goals` episodes (1000 at quick and paper), the same starts and goals for every
