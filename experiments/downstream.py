@@ -252,8 +252,6 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
         os.makedirs(results, exist_ok=True)
         with open(os.path.join(results, "command.txt"), "w") as f:
             f.write(f"python -m {prog} " + shlex.join(argv) + "\n")
-        if a.meta_seed is not None and a.meta_seed < 0:
-            raise ConfigError("--meta-seed must be >= 0")
         summary = experiment(a.scale, seeds, results, a.runs, methods, given, a.reuse_skills, a.steps,
                              a.skill_steps, a.meta_seed)
     except ConfigError as e:

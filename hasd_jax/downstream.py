@@ -127,6 +127,8 @@ def validate(cfg: DownstreamConfig) -> None:
         v = getattr(cfg, name)
         check(isinstance(v, int) and not isinstance(v, bool) and v > 0, f"{name} must be a positive integer, got {v!r}")
     check(cfg.steps >= cfg.num_envs, "steps must be at least num_envs")
+    check(isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool) and cfg.seed >= 0,
+          f"seed (--meta-seed) must be an integer >= 0, got {cfg.seed!r}")
     check(cfg.goal_radius > 0 and math.isfinite(cfg.goal_radius), "goal_radius must be positive")
     check(cfg.z_scale > 0 and math.isfinite(cfg.z_scale), "z_scale must be positive")
     s = cfg.sac
