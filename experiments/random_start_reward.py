@@ -39,6 +39,8 @@ import numpy as np
 from envs_mjx import teachers
 from envs_mjx.nav2d import in_hazard
 from hasd_jax import preference, replay, runner
+from hasd_jax.cli import parse_overrides
+from hasd_jax.config import ConfigError
 
 NAME = "nav2d_random_start_reward"
 VARIANTS = {  # variant: (env, method)
@@ -101,13 +103,16 @@ def start_blind_ceiling(buf, key: jax.Array, segment: int, recent: int, pairs: i
     best (a least-squares stand-in need not be the best ranker, but no r(s, a) sees more of the start
     term). From the fixed start it is about 1: p_0 = 0, and the bin mean is |p_t| up to the bin width.
     """
+    def start_term(f: dict) -> np.ndarray:
+        return np.linalg.norm(f["pos"] - f["start_pos"], axis=-1)
+
     k_fit, k_eval = jax.random.split(key)
     fit = jax.device_get(replay.sample_segments(buf, k_fit, 4 * pairs, segment, recent)["feats"])
-    pos = fit["pos"].reshape(-1, 2)
-    table, index = _start_term_by_bin(pos, np.linalg.norm(pos - fit["start_pos"].reshape(-1, 2), axis=-1), bins)
+    table, index = _start_term_by_bin(fit["pos"].reshape(-1, 2), start_term(fit).reshape(-1), bins)
     f = jax.device_get(replay.sample_segments(buf, k_eval, 2 * pairs, segment, recent)["feats"])
-    blind = table[index(f["pos"])] + np.linalg.norm(f["pos"] - f["prev_pos"], axis=-1) - f["cost"]
-    got = preference.ranking_agreement(jnp.asarray(blind.sum(-1)), jnp.sum(teachers.nav2d(f), -1))
+    true = np.asarray(teachers.nav2d(f))
+    blind = true - start_term(f) + table[index(f["pos"])]  # the teacher's other terms, as the teacher has them
+    got = preference.ranking_agreement(jnp.asarray(blind.sum(-1)), jnp.asarray(true.sum(-1)))
     return {"blind_ceiling_agreement": float(got["rpsi_pair_agreement"]),
             "blind_ceiling_corr": float(got["rpsi_return_corr"])}
 
@@ -189,9 +194,6 @@ def main(argv: list[str] | None = None, prog: str = "experiments.random_start_re
         p.error("--set needs --tag, so the changed runs do not replace the preset's groups and results")
     if a.tag and not a.tag.replace("_", "").replace("-", "").isalnum():
         p.error(f"--tag must be letters, digits, '-' or '_', got {a.tag!r}")
-    from hasd_jax.cli import parse_overrides
-    from hasd_jax.config import ConfigError
-
     try:
         overrides = parse_overrides(tuple(a.set))
     except ConfigError as e:
