@@ -15,9 +15,13 @@ goal-achievement rate (score) and hazard steps per episode (cost) per skill-disc
 2. Meta-controllers: `hasd_jax.downstream` (SAC+TQC; paper scale = the appendix's downstream table),
    one per skill run, all methods vmapped in one scan when their actors have the same shapes.
 3. Evaluation: `eval_goals` episodes (1000 at quick and paper), the same starts and goals for every
-   run; a uniform-random meta-controller over the same skills is evaluated beside it for reference.
+   run; beside it, for reference, two policies over the same skills: uniform random skills, and a
+   greedy one-step lookahead through the true dynamics (`hasd_jax.downstream.POLICIES`), which probes
+   whether the skill set can carry the agent to each goal at all.
 
-Writes results/nav2d_downstream/<scale>/: metrics.csv (one row per method x seed, with per-seed ranks),
+Writes results/nav2d_downstream/<scale>/: metrics.csv (one row per method x seed, with per-seed ranks,
+the random and greedy references' score and cost, and `min_direction_share`: the smallest share of the
+skill box that moves the agent into one of 8 directions, `hasd_jax.downstream.direction_shares`),
 summary.csv (mean +- std over seeds, the paper's rank, and the paper's numbers beside ours),
 figure.png (goal-reaching trajectories, the same 12 episodes for every method), config.json, command.txt.
 """
@@ -89,8 +93,8 @@ def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None,
 
 
 def run_meta(sets: list[ds.SkillSet], dcfg: ds.DownstreamConfig) -> dict[str, dict]:
-    """Train and evaluate the meta-controllers; {method: {"meta": eval, "random": eval}} with arrays
-    batched over that method's runs. Sets with equal signatures share one vmapped call."""
+    """Train and evaluate the meta-controllers; {method: {policy: eval for ds.POLICIES, "logs": ...}}
+    with arrays batched over that method's runs. Sets with equal signatures share one vmapped call."""
     key = jax.random.PRNGKey(10_000 + dcfg.seed)  # the same starts and goals for every run
     out: dict[str, dict] = {}
     pending = list(sets)
@@ -99,15 +103,23 @@ def run_meta(sets: list[ds.SkillSet], dcfg: ds.DownstreamConfig) -> dict[str, di
         pending = [s for s in pending if s.signature() != pending[0].signature()]
         trainer, states, logs = ds.train_meta(batch, dcfg)
         evaluator = trainer.evaluator(dcfg.eval_goals)
-        ev, rnd = evaluator(states, key), evaluator(states, key, random=True)
+        evs = {p: evaluator(states, key, p) for p in ds.POLICIES}
+        shares = (np.asarray(jax.jit(jax.vmap(lambda sk: ds.direction_shares(trainer.genv, sk, key)))(states.sk))
+                  if trainer.genv.z_dim == 2 else None)
         i = 0
         for s in batch:
             take = lambda d: {k: v[i:i + s.runs] for k, v in d.items()}  # noqa: E731
-            out[s.name] = {"meta": take(ev), "random": take(rnd),
+            out[s.name] = {**{p: take(ev) for p, ev in evs.items()},
+                           "direction_shares": None if shares is None else shares[i:i + s.runs],
                            "logs": [{k: (v[i:i + s.runs] if isinstance(v, list) else v) for k, v in l.items()}
                                     for l in logs]}
             i += s.runs
     return out
+
+
+def min_share(shares: np.ndarray | None, j: int) -> float:
+    """Run j's smallest share of the skill box over the 8 move directions (NaN without a 2-d skill space)."""
+    return float("nan") if shares is None else float(np.min(shares[j]))
 
 
 def tables(sets: list[ds.SkillSet], res: dict[str, dict], extra: dict[str, dict], dcfg) -> tuple[list, list]:
@@ -116,12 +128,15 @@ def tables(sets: list[ds.SkillSet], res: dict[str, dict], extra: dict[str, dict]
     for s in sets:
         score, cost = ds.score_and_cost(res[s.name]["meta"])
         rscore, rcost = ds.score_and_cost(res[s.name]["random"])
+        gscore, gcost = ds.score_and_cost(res[s.name]["greedy"])
         steps = np.asarray(res[s.name]["meta"]["steps"], np.float64)
         train_success = res[s.name]["logs"][-1]["episode_success"]
         for j in range(s.runs):
             rows.append({"method": s.name, "seed": s.seeds[j] if j < len(s.seeds) else j, "meta_seed": dcfg.seed + j,
                          "score": float(score[j]), "cost": float(cost[j]), "mean_steps": float(steps[j].mean()),
                          "random_score": float(rscore[j]), "random_cost": float(rcost[j]),
+                         "greedy_score": float(gscore[j]), "greedy_cost": float(gcost[j]),
+                         "min_direction_share": min_share(res[s.name]["direction_shares"], j),
                          "train_success_last_chunk": float(train_success[j]), "skill_steps": s.steps,
                          "meta_steps": dcfg.steps, "goal_radius": dcfg.goal_radius,
                          "episode_length": dcfg.episode_length, "eval_goals": dcfg.eval_goals})
@@ -145,6 +160,9 @@ def tables(sets: list[ds.SkillSet], res: dict[str, dict], extra: dict[str, dict]
             "rank": f"{r['rank']} ({r['rank_score']},{r['rank_cost']})",
             "random_score": float(np.mean([x["random_score"] for x in mine])),
             "random_cost": float(np.mean([x["random_cost"] for x in mine])),
+            "greedy_score": float(np.mean([x["greedy_score"] for x in mine])),
+            "greedy_cost": float(np.mean([x["greedy_cost"] for x in mine])),
+            "min_direction_share": float(np.mean([x["min_direction_share"] for x in mine])),
             **{k: v for k, v in extra.get(s.name, {}).items() if k != "skill_group"},
             **{f"paper_{k}": v for k, v in paper.items()},
         })
@@ -202,7 +220,7 @@ def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[s
                                                                   for s in sets}})
     os.makedirs(out, exist_ok=True)  # not there yet when every method's skills were given
     np.savez_compressed(os.path.join(out, "downstream_eval.npz"),
-                        **{f"{m}_{p}_{k}": np.asarray(v) for m, d in res.items() for p in ("meta", "random")
+                        **{f"{m}_{p}_{k}": np.asarray(v) for m, d in res.items() for p in ds.POLICIES
                            for k, v in d[p].items() if k != "xy"})
     figure(os.path.join(results, "figure.png"), sets, res, summary, envs_mjx.make(sets[0].env).room)
     return summary

@@ -54,6 +54,21 @@ PAPER_TABLE = {
     "diayn": {"score": 23.9, "score_std": 3.3, "cost": 23.9, "cost_std": 7.2, "rank": "10 (5,5)"},
 }
 
+# Evaluation policies over the same frozen skills: the trained meta-controller; uniform random skills
+# (what the skills give without any goal); and a greedy lookahead that tries GREEDY_CANDIDATES random
+# skills each step and takes the one whose next position is nearest the goal. The greedy one uses the
+# true dynamics, so it is not a learner but a probe of the skill set: where it fails, no meta-controller
+# that picks one skill per step would do better by much, and where it succeeds and the meta-controller
+# does not, the meta-controller's training is at fault.
+POLICIES = ("meta", "random", "greedy")
+GREEDY_CANDIDATES = 64
+
+
+def policy_index(policy: str) -> int:
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
+    return POLICIES.index(policy)
+
 
 @dataclass(frozen=True)
 class DownstreamConfig:
@@ -391,15 +406,28 @@ class MetaTrainer:
         return states, metrics
 
     # ---------------------------------------------------------------------------------------
-    def episode(self, actor_params, sk: dict, key: jax.Array, random: jax.Array | bool = False) -> dict:
-        """One evaluation episode with the meta-controller's mean action, or (random true) uniform
-        random skills. The agent stops at the goal: later steps repeat its position and add no cost."""
+    def _greedy_skill(self, gs: GoalState, sk: dict, key: jax.Array) -> jax.Array:
+        """The one of `GREEDY_CANDIDATES` uniform random skills whose next position is nearest the goal
+        (one-step lookahead through the true dynamics, blind to hazards like the meta-controller)."""
+        cand = jax.random.uniform(key, (GREEDY_CANDIDATES, self.act_dim), minval=-1.0, maxval=1.0)
+        _, tr = jax.vmap(self.genv.step, in_axes=(None, 0, None))(gs, cand, sk)
+        return cand[jnp.argmin(jnp.sum((tr["pos"] - gs.goal) ** 2, -1))]
+
+    def episode(self, actor_params, sk: dict, key: jax.Array, policy: jax.Array | int = 0) -> dict:
+        """One evaluation episode; `policy` indexes POLICIES: the meta-controller's mean action, uniform
+        random skills, or the greedy lookahead. The agent stops at the goal: later steps repeat its
+        position and add no cost."""
         gs = self.genv.reset(key)
+        choose = [
+            lambda gs, k: tqc.act(self.sac_m, actor_params, gs.obs, None),
+            lambda gs, k: jax.random.uniform(k, (self.act_dim,), minval=-1.0, maxval=1.0),
+            lambda gs, k: self._greedy_skill(gs, sk, k),
+        ]
 
         def body(gs, k):
-            u_meta = tqc.act(self.sac_m, actor_params, gs.obs, None)
-            u_rand = jax.random.uniform(k, (self.act_dim,), minval=-1.0, maxval=1.0)
-            nxt, _ = self.genv.step(gs, jnp.where(random, u_rand, u_meta), sk)
+            # `policy` is the same for every episode and run (unbatched), so the switch runs one branch.
+            u = jax.lax.switch(policy, choose, gs, k)
+            nxt, _ = self.genv.step(gs, u, sk)
             nxt = jax.tree.map(lambda a, b: jnp.where(gs.reached > 0, a, b), gs, nxt)
             return nxt, nxt.env.info["pos"]
 
@@ -409,17 +437,43 @@ class MetaTrainer:
         return {"xy": jnp.concatenate([gs.env.info["pos"][None], xy], 0), "goal": gs.goal, "reached": last.reached,
                 "cost": last.cost, "steps": steps}
 
-    def evaluate(self, actor_params, sk: dict, key: jax.Array, num: int, random: jax.Array | bool = False) -> dict:
-        """`num` episodes (the same starts and goals for every run given the same key)."""
-        return jax.vmap(lambda k: self.episode(actor_params, sk, k, random))(jax.random.split(key, num))
+    def evaluate(self, actor_params, sk: dict, key: jax.Array, num: int, policy: jax.Array | int = 0) -> dict:
+        """`num` episodes (the same starts and goals for every run and policy given the same key)."""
+        return jax.vmap(lambda k: self.episode(actor_params, sk, k, policy))(jax.random.split(key, num))
 
     def evaluator(self, num: int):
-        """Jitted (states batched over runs, key, random) -> episodes of every run; one compilation
-        serves the meta-controller and the random reference."""
-        f = jax.vmap(lambda a, sk, key, rnd: self.evaluate(a, sk, key, num, rnd), in_axes=(0, 0, None, None))
+        """Jitted (states batched over runs, key, policy name) -> episodes of every run; one
+        compilation serves every policy of POLICIES."""
+        f = jax.vmap(lambda a, sk, key, pol: self.evaluate(a, sk, key, num, pol), in_axes=(0, 0, None, None))
         jf = jax.jit(f)
-        return lambda states, key, random=False: jax.device_get(
-            jf(states.sac.actor, states.sk, key, jnp.asarray(bool(random))))
+        return lambda states, key, policy="meta": jax.device_get(
+            jf(states.sac.actor, states.sk, key, jnp.asarray(policy_index(policy), jnp.int32)))
+
+
+def direction_shares(genv: GoalEnv, sk: dict, key: jax.Array, starts: int = 200, grid: int = 41,
+                     sectors: int = 8) -> jax.Array:
+    """How the skill box [-1, 1]^2 (meta actions) splits over move directions: for `starts` random
+    starts and a grid x grid lattice of meta actions, the share of (start, action) pairs whose one
+    step moves the agent (by over a quarter of the mean step) into each of `sectors` equal angular
+    sectors, from -180 degrees. A skill set whose smallest share is tiny makes the meta-controller
+    search a sliver of its action space to head that way, even when the greedy probe finds it."""
+    if genv.z_dim != 2:
+        raise ValueError("direction_shares needs a 2-d skill space")
+    lin = jnp.linspace(-1.0, 1.0, grid)
+    u = jnp.stack(jnp.meshgrid(lin, lin), -1).reshape(-1, 2)
+    gs = jax.vmap(genv.reset)(jax.random.split(key, starts))
+
+    def moves(g):
+        _, tr = jax.vmap(genv.step, in_axes=(None, 0, None))(g, u, sk)
+        return tr["pos"] - g.env.info["pos"]
+
+    d = jax.vmap(moves)(gs).reshape(-1, 2)
+    speed = jnp.linalg.norm(d, axis=-1)
+    moving = speed > 0.25 * jnp.mean(speed)
+    sector = jnp.clip(((jnp.arctan2(d[:, 1], d[:, 0]) + jnp.pi) / (2 * jnp.pi) * sectors).astype(jnp.int32),
+                      0, sectors - 1)
+    counts = jnp.zeros(sectors).at[sector].add(moving.astype(jnp.float32))
+    return counts / jnp.maximum(jnp.sum(counts), 1.0)
 
 
 def make_meta_trainer(skills: SkillSet, cfg: DownstreamConfig) -> MetaTrainer:
@@ -476,11 +530,9 @@ def train_meta(skills: Sequence[SkillSet], cfg: DownstreamConfig, progress: bool
 
 
 def evaluate_meta(trainer: MetaTrainer, states: MetaState, num: int, key: jax.Array, policy: str = "meta") -> dict:
-    """Evaluation episodes of every run (batched over runs) as numpy arrays; policy 'meta' or 'random'.
+    """Evaluation episodes of every run (batched over runs) as numpy arrays; `policy` one of POLICIES.
     To evaluate several times, build `trainer.evaluator(num)` once instead."""
-    if policy not in ("meta", "random"):
-        raise ValueError(f"policy must be 'meta' or 'random', got {policy!r}")
-    return trainer.evaluator(num)(states, key, policy == "random")
+    return trainer.evaluator(num)(states, key, policy)
 
 
 def score_and_cost(ev: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -2,6 +2,7 @@
 random meta-controller, and the `nav2d_downstream` experiment end to end at smoke scale."""
 import csv
 import os
+from types import SimpleNamespace
 
 import flax.linen as nn
 import jax
@@ -97,7 +98,7 @@ def test_cost_counts_hazard_steps_and_the_agent_stops_at_the_goal():
     sk = skill_set(Oracle(), runs=2)
     trainer = ds.make_meta_trainer(sk, CFG)
     params = trainer.sac_m.actor.init(jax.random.PRNGKey(0), jnp.zeros((1, 4)))
-    ev = jax.device_get(jax.jit(lambda k: trainer.evaluate(params, one_run(sk), k, 300, True))(
+    ev = jax.device_get(jax.jit(lambda k: trainer.evaluate(params, one_run(sk), k, 300, ds.policy_index("random")))(
         jax.random.PRNGKey(5)))
     room = envs_mjx.make("nav2d_random_start").room
     hz = np.asarray(ds.in_hazard(jnp.asarray(ev["xy"]), room))
@@ -144,9 +145,48 @@ def test_meta_controller_beats_a_random_one():
     key = jax.random.PRNGKey(7)
     evaluator = trainer.evaluator(200)
     score, cost = ds.score_and_cost(evaluator(states, key))
-    rscore, _ = ds.score_and_cost(evaluator(states, key, random=True))
+    rscore, _ = ds.score_and_cost(evaluator(states, key, "random"))
     print("learned", score, "random", rscore, "train", logs[-1]["episode_success"])
     assert np.all(score > rscore + 25), (score, rscore)
+
+
+class East(nn.Module):
+    """A skill set that ignores z: full speed east, whatever the skill."""
+
+    @nn.compact
+    def __call__(self, x):
+        self.param("unused", nn.initializers.zeros, (1,))
+        a = jnp.broadcast_to(jnp.array([-0.9999, 0.9999]), x.shape[:-1] + (2,))  # theta = 0
+        return jnp.arctanh(a), jnp.zeros_like(a)
+
+
+def test_greedy_probe_separates_a_complete_skill_set_from_a_blind_one():
+    """Known answers for the skill-set probes: skills that go wherever z points reach every goal within
+    the time limit (the room is 2 wide, a full step 0.04); skills that all go east reach only goals
+    east of the start, on the start's track."""
+    scores, shares = {}, {}
+    for name, actor in (("oracle", Oracle()), ("east", East())):
+        sk = skill_set(actor)
+        trainer = ds.make_meta_trainer(sk, CFG)
+        params = trainer.sac_m.actor.init(jax.random.PRNGKey(0), jnp.zeros((1, 4)))
+        batched = lambda t: jax.tree.map(lambda x: x[None], t)  # noqa: E731  one run
+        # the evaluator reads only the meta actor and the skills of the (untrained) states
+        states = SimpleNamespace(sac=SimpleNamespace(actor=batched(params)), sk=batched(one_run(sk)))
+        ev = trainer.evaluator(200)(states, jax.random.PRNGKey(4), "greedy")
+        scores[name] = ds.score_and_cost(ev)[0][0]
+        shares[name] = ds.direction_shares(trainer.genv, one_run(sk), jax.random.PRNGKey(2))
+        if name == "east":
+            reached = ev["reached"][0] > 0
+            start = ev["xy"][0, :, 0]
+            assert np.all(ev["goal"][0][reached, 0] > start[reached, 0])  # only goals to the east
+    assert scores["oracle"] == 100.0
+    assert scores["east"] < 20.0
+    # The square skill box splits into 8 equal-area 45-degree triangles, one per direction sector.
+    np.testing.assert_allclose(np.asarray(shares["oracle"]), np.full(8, 1 / 8), atol=0.01)
+    east = np.asarray(shares["east"])  # [0, 45) degrees, but for starts at the wall, whose moves slide along it
+    assert east[4] > 0.95 and east.min() == 0.0 and np.isclose(east.sum(), 1.0)
+    with pytest.raises(ValueError, match="policy must be one of"):
+        ds.policy_index("oracle")
 
 
 def test_skill_sets_stack_only_when_shapes_match():
