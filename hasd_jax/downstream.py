@@ -61,7 +61,7 @@ PAPER_TABLE = {
 # that picks one skill per step would do better by much, and where it succeeds and the meta-controller
 # does not, the meta-controller's training is at fault.
 POLICIES = ("meta", "random", "greedy")
-GREEDY_CANDIDATES = 64
+GREEDY_CANDIDATES = 256
 
 
 def policy_index(policy: str) -> int:
