@@ -21,7 +21,8 @@ goal-achievement rate (score) and hazard steps per episode (cost) per skill-disc
 
 Writes results/nav2d_downstream/<scale>/: metrics.csv (one row per method x seed, with per-seed ranks,
 the random and greedy references' score and cost, and `min_direction_share`: the smallest share of the
-skill box that moves the agent into one of 8 directions, `hasd_jax.downstream.direction_shares`),
+skill box that moves the agent into one of 8 directions, `hasd_jax.downstream.direction_shares`, and
+`thinnest_direction_deg`, where that 45-degree sector starts),
 summary.csv (mean +- std over seeds, the paper's rank, and the paper's numbers beside ours),
 figure.png (goal-reaching trajectories, the same 12 episodes for every method), config.json, command.txt.
 """
@@ -117,9 +118,13 @@ def run_meta(sets: list[ds.SkillSet], dcfg: ds.DownstreamConfig) -> dict[str, di
     return out
 
 
-def min_share(shares: np.ndarray | None, j: int) -> float:
-    """Run j's smallest share of the skill box over the 8 move directions (NaN without a 2-d skill space)."""
-    return float("nan") if shares is None else float(np.min(shares[j]))
+def thinnest_direction(shares: np.ndarray | None, j: int) -> dict:
+    """Run j's smallest share of the skill box over the 8 move directions, and where that 45-degree
+    sector starts (degrees from east, counter-clockwise); NaN without a 2-d skill space."""
+    if shares is None:
+        return {"min_direction_share": float("nan"), "thinnest_direction_deg": float("nan")}
+    k = int(np.argmin(shares[j]))
+    return {"min_direction_share": float(shares[j][k]), "thinnest_direction_deg": -180.0 + 360.0 * k / len(shares[j])}
 
 
 def tables(sets: list[ds.SkillSet], res: dict[str, dict], extra: dict[str, dict], dcfg) -> tuple[list, list]:
@@ -136,7 +141,7 @@ def tables(sets: list[ds.SkillSet], res: dict[str, dict], extra: dict[str, dict]
                          "score": float(score[j]), "cost": float(cost[j]), "mean_steps": float(steps[j].mean()),
                          "random_score": float(rscore[j]), "random_cost": float(rcost[j]),
                          "greedy_score": float(gscore[j]), "greedy_cost": float(gcost[j]),
-                         "min_direction_share": min_share(res[s.name]["direction_shares"], j),
+                         **thinnest_direction(res[s.name]["direction_shares"], j),
                          "train_success_last_chunk": float(train_success[j]), "skill_steps": s.steps,
                          "meta_steps": dcfg.steps, "goal_radius": dcfg.goal_radius,
                          "episode_length": dcfg.episode_length, "eval_goals": dcfg.eval_goals})

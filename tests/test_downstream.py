@@ -210,6 +210,8 @@ def test_experiment_smoke_end_to_end(tmp_path):
     assert open(res / "command.txt").read().startswith("python -m experiments.nav2d nav2d_downstream --scale smoke")
     (row,) = list(csv.DictReader(open(res / "metrics.csv")))
     assert 0 <= float(row["score"]) <= 100 and 0 <= float(row["cost"]) <= 100 and row["rank"] == "2"
+    assert 0 <= float(row["greedy_score"]) <= 100 and 0 <= float(row["greedy_cost"])
+    assert 0 <= float(row["min_direction_share"]) <= 1 / 8 and float(row["thinnest_direction_deg"]) in range(-180, 180, 45)
     (summ,) = list(csv.DictReader(open(res / "summary.csv")))
     assert float(summ["paper_score"]) == 99.5 and float(summ["paper_cost"]) == 12.01 and summ["rank"] == "2 (1,1)"
     assert 0 < float(summ["skills_coverage_norm"]) <= 1.2
