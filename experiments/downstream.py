@@ -9,7 +9,8 @@ goal-achievement rate (score) and hazard steps per episode (cost) per skill-disc
    hazards), through the public runner API like the other experiments (skill presets: smoke = the
    experiments' smoke overrides, quick = the quick preset, paper = the appendix preset, 1M steps).
    `--skills lsd=runs/nav2d_random_start/lsd/<name>` takes a method's skills from an existing run
-   group instead (its last checkpoint); `--reuse-skills` reuses this experiment's own finished groups;
+   group instead (its last checkpoint; `--unfinished-skills` also takes a run cut short, recording the
+   step it reached); `--reuse-skills` reuses this experiment's own finished groups;
    `--skill-steps N` / `--steps N` shorten skill / meta-controller training (say so when reporting);
    `--meta-seed N` starts the meta-controllers (and the evaluation goals) at another seed.
 2. Meta-controllers: `hasd_jax.downstream` (SAC+TQC; paper scale = the appendix's downstream table),
@@ -64,12 +65,12 @@ def _skill_metrics(group: str, runs: list[dict]) -> dict:
 
 
 def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None, reuse: bool,
-               skill_steps: int | None = None) -> tuple[ds.SkillSet, dict]:
+               skill_steps: int | None = None, unfinished: bool = False) -> tuple[ds.SkillSet, dict]:
     """A method's frozen skills: from `given` (a run group), a finished group of ours, or trained now."""
     from experiments.nav2d import scale_config
 
     if given is not None:
-        sk = ds.skills_from_group(given, name=method)
+        sk = ds.skills_from_group(given, name=method, require_complete=not unfinished)
         return sk, {"skill_group": given, **_skill_metrics(given, runner.load_group(given)[1])}
     cfg = scale_config(scale, SKILL_ENV, method, seeds)
     if skill_steps:
@@ -202,7 +203,8 @@ def figure(path: str, sets: list[ds.SkillSet], res: dict[str, dict], summary: li
 
 def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[str, ...],
                given: dict[str, str], reuse: bool, meta_steps: int | None = None,
-               skill_steps: int | None = None, meta_seed: int | None = None) -> list[dict]:
+               skill_steps: int | None = None, meta_seed: int | None = None,
+               unfinished: bool = False) -> list[dict]:
     import envs_mjx
 
     from experiments.nav2d import write_csv
@@ -211,7 +213,7 @@ def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[s
     out = os.path.join(runs, "experiments", "nav2d_downstream", scale)
     sets, extra = [], {}
     for m in methods:
-        sk, info = get_skills(m, scale, seeds, out, given.get(m), reuse, skill_steps)
+        sk, info = get_skills(m, scale, seeds, out, given.get(m), reuse, skill_steps, unfinished)
         sets.append(sk)
         extra[m] = info
     res = run_meta(sets, dcfg)
@@ -255,6 +257,9 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated, default: all five")
     p.add_argument("--skills", action="append", default=[], metavar="METHOD=GROUP",
                    help="take METHOD's skills from an existing run group (repeatable)")
+    p.add_argument("--unfinished-skills", action="store_true",
+                   help="take a --skills group's last checkpoint even if its run stopped short of its step count "
+                        "(e.g. cut by a time limit); metrics.csv's skill_steps records the step it reached")
     p.add_argument("--reuse-skills", action="store_true", help="reuse this experiment's finished skill groups")
     p.add_argument("--steps", type=int, default=None, help="meta-controller env steps (default: the scale's)")
     p.add_argument("--skill-steps", type=int, default=None, help="skill-training env steps (default: the scale's)")
@@ -276,7 +281,7 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
         with open(os.path.join(results, "command.txt"), "w") as f:
             f.write(f"python -m {prog} " + shlex.join(argv) + "\n")
         summary = experiment(a.scale, seeds, results, a.runs, methods, given, a.reuse_skills, a.steps,
-                             a.skill_steps, a.meta_seed)
+                             a.skill_steps, a.meta_seed, a.unfinished_skills)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

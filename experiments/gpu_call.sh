@@ -96,9 +96,11 @@ for STAGE in ${STAGES:-bench}; do
   downstream)
     # experiments.downstream (nav2d_downstream) with DS_ARGS; DS_SKILLS="method=group ..." takes each method's skills
     # from a group under $RUNS (e.g. trained by the train stage before it) -> $RUNS/results/nav2d_downstream.
+    # --unfinished-skills: a train job cut by its timeout still gives a table (stop 23 lost a call to a
+    # HaSD group 175 steps short); metrics.csv's skill_steps says where each group stopped.
     T=$(capped ${DS_TIMEOUT:-400}); SK=()
     for S in ${DS_SKILLS:-}; do SK+=(--skills "${S%%=*}=$RUNS/${S#*=}"); done
-    timeout $T python -m experiments.downstream nav2d_downstream ${DS_ARGS:-} "${SK[@]}" --runs "$RUNS" \
+    timeout $T python -m experiments.downstream nav2d_downstream ${DS_ARGS:-} "${SK[@]}" --unfinished-skills --runs "$RUNS" \
       --results "$RUNS/results/nav2d_downstream" > "$OUT/downstream.log" 2>&1
     tail -n 8 "$OUT/downstream.log" ;;
   exp)

@@ -1,7 +1,9 @@
 """Downstream goal reaching over frozen skills: the env's rules, the paper's ranks, learning beyond a
 random meta-controller, and the `nav2d_downstream` experiment end to end at smoke scale."""
 import csv
+import json
 import os
+import shutil
 from types import SimpleNamespace
 
 import flax.linen as nn
@@ -230,6 +232,19 @@ def test_experiment_smoke_end_to_end(tmp_path):
                        "--meta-seed", "5", "--results", str(res2), "--runs", str(tmp_path / "runs2")]) == 0
     (row2,) = list(csv.DictReader(open(res2 / "metrics.csv")))
     assert os.path.isfile(res2 / "figure.png") and row2["meta_seed"] == "5"
+    # a run cut short (here: its config asks for twice the steps its checkpoint reached) is refused,
+    # unless --unfinished-skills, which records the step reached
+    cut = tmp_path / "cut"
+    shutil.copytree(group, cut)
+    conf = json.loads((cut / "config.json").read_text())
+    conf["config"]["steps"] = 2 * nav2d.SMOKE_STEPS
+    (cut / "config.json").write_text(json.dumps(conf))
+    args3 = ["nav2d_downstream", "--scale", "smoke", "--methods", "lsd", "--skills", f"lsd={cut}",
+             "--results", str(tmp_path / "results3"), "--runs", str(tmp_path / "runs3")]
+    assert nav2d.main(args3) == 2
+    assert nav2d.main(args3 + ["--unfinished-skills"]) == 0
+    (row3,) = list(csv.DictReader(open(tmp_path / "results3" / "metrics.csv")))
+    assert int(row3["skill_steps"]) == nav2d.SMOKE_STEPS
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--meta-seed", "-1"]) == 2
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", "lsd"]) == 2
     assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", f"lsd={tmp_path}/nothing"]) == 2
