@@ -57,14 +57,16 @@ PAPER_TABLE = {
 # Evaluation policies over the same frozen skills: the trained meta-controller; uniform random skills
 # (what the skills give without any goal); and a greedy lookahead that tries GREEDY_CANDIDATES random
 # skills each step and takes the one whose next position is nearest the goal. The greedy one uses the
-# true dynamics, so it is not a learner but a probe of the skill set: where it fails, no meta-controller
-# that picks one skill per step would do better by much, and where it succeeds and the meta-controller
-# does not, the meta-controller's training is at fault.
+# true dynamics, so it is not a learner but a probe of the skill set. Where it succeeds and the
+# meta-controller does not, the meta-controller's training is at fault. Where it fails, some position on
+# the straight way offers no skill that moves towards the goal; only a detour (which a trained
+# meta-controller may find and this myopic probe does not) can get there.
 POLICIES = ("meta", "random", "greedy")
 GREEDY_CANDIDATES = 256
 
 
 def policy_index(policy: str) -> int:
+    """The traced index that `MetaTrainer.episode` switches on (a name, so callers never pass a bare int)."""
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
     return POLICIES.index(policy)
