@@ -165,7 +165,7 @@ class East(nn.Module):
 def test_greedy_probe_separates_a_complete_skill_set_from_a_blind_one():
     """Known answers for the skill-set probes: skills that go wherever z points reach every goal within
     the time limit (the room is 2 wide, a full step 0.04); skills that all go east reach only goals
-    east of the start, on the start's track."""
+    east of the start."""
     scores, shares = {}, {}
     for name, actor in (("oracle", Oracle()), ("east", East())):
         sk = skill_set(actor)
