@@ -299,6 +299,11 @@ class GoalEnv:
         trunc = ((t >= self.episode_length) & (reached == 0)).astype(jnp.float32)
         return nxt, {"reward": reached, "terminal": reached, "truncation": trunc, "cost": cost, "pos": pos}
 
+    def next_positions(self, gs: GoalState, us: jax.Array, sk: dict) -> jax.Array:
+        """Where one step of each meta action in `us` (n, z_dim) would take the agent from `gs`: (n, 2).
+        The lookahead that the greedy probe and `direction_shares` both read."""
+        return jax.vmap(lambda u: self.step(gs, u, sk)[1]["pos"])(us)
+
 
 def make_goal_env(skills: SkillSet, cfg: DownstreamConfig) -> GoalEnv:
     return GoalEnv(env=env_core.make(skills.env), sk_actor=skills.actor, z_dim=skills.z_dim,
@@ -412,8 +417,8 @@ class MetaTrainer:
         """The one of `GREEDY_CANDIDATES` uniform random skills whose next position is nearest the goal
         (one-step lookahead through the true dynamics, blind to hazards like the meta-controller)."""
         cand = jax.random.uniform(key, (GREEDY_CANDIDATES, self.act_dim), minval=-1.0, maxval=1.0)
-        _, tr = jax.vmap(self.genv.step, in_axes=(None, 0, None))(gs, cand, sk)
-        return cand[jnp.argmin(jnp.sum((tr["pos"] - gs.goal) ** 2, -1))]
+        pos = self.genv.next_positions(gs, cand, sk)
+        return cand[jnp.argmin(jnp.sum((pos - gs.goal) ** 2, -1))]
 
     def episode(self, actor_params, sk: dict, key: jax.Array, policy: jax.Array | int = 0) -> dict:
         """One evaluation episode; `policy` indexes POLICIES: the meta-controller's mean action, uniform
@@ -465,11 +470,7 @@ def direction_shares(genv: GoalEnv, sk: dict, key: jax.Array, starts: int = 200,
     u = jnp.stack(jnp.meshgrid(lin, lin), -1).reshape(-1, 2)
     gs = jax.vmap(genv.reset)(jax.random.split(key, starts))
 
-    def moves(g):
-        _, tr = jax.vmap(genv.step, in_axes=(None, 0, None))(g, u, sk)
-        return tr["pos"] - g.env.info["pos"]
-
-    d = jax.vmap(moves)(gs).reshape(-1, 2)
+    d = jax.vmap(lambda g: genv.next_positions(g, u, sk) - g.env.info["pos"])(gs).reshape(-1, 2)
     speed = jnp.linalg.norm(d, axis=-1)
     moving = speed > 0.25 * jnp.mean(speed)
     sector = jnp.clip(((jnp.arctan2(d[:, 1], d[:, 0]) + jnp.pi) / (2 * jnp.pi) * sectors).astype(jnp.int32),
