@@ -11,7 +11,8 @@
 #                   -> $OUT/physics.json
 #   STAGES="train"  JOBS="env:method:preset:steps:seeds[:alphas] ..."  training processes (concurrent;
 #                   SEQUENTIAL=1: one at a time, wall-clock per job in $OUT/timing.tsv)
-#   STAGES="exp"    EXPS="name:scale ..."  experiments (experiments.nav2d), concurrently
+#   STAGES="exp"    EXPS="name:scale[:seeds[:steps[:methods]]] ..."  experiments (experiments.nav2d), concurrently
+#                   (SEQUENTIAL=1: one after another)
 #   STAGES="downstream" DS_ARGS="--scale paper ..." DS_SKILLS="hasd=nav2d_random_start/hasd/paper ..."
 #                   experiments.downstream on skill groups under $RUNS -> results/nav2d_downstream/ in results.tgz
 set -uo pipefail
@@ -104,11 +105,25 @@ for STAGE in ${STAGES:-bench}; do
       --results "$RUNS/results/nav2d_downstream" > "$OUT/downstream.log" 2>&1
     tail -n 8 "$OUT/downstream.log" ;;
   exp)
-    N=$(echo ${EXPS} | wc -w); FRAC=$(python -c "print(round(0.9/$N, 3))")
+    # EXPS="name:scale[:seeds[:steps[:methods]]] ..." (methods comma separated: nav2d_skill_sets / nav2d_pareto),
+    # concurrently, or with SEQUENTIAL=1 one after another (experiments of one scale share groups: a later one
+    # reuses what an earlier one trained, and a group cut by the budget is resumed by the next call on a warm
+    # machine). Each writes $RUNS/results/<name>[_<methods>]; its groups' eval/*.json come back in results.tgz, from
+    # which `--stored-evals` rebuilds the tables here.
+    N=$(echo ${EXPS} | wc -w); [ -n "${SEQUENTIAL:-}" ] && N=1; FRAC=$(python -c "print(round(0.9/$N, 3))")
     for X in ${EXPS}; do
-      IFS=: read -r NAME SCALE SEEDS <<< "$X"
-      XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 10 )) python -m experiments.nav2d $NAME --scale $SCALE \
-        ${SEEDS:+--seeds $SEEDS} --runs "$RUNS" --results "$RUNS/results/$NAME" > "$OUT/exp_$NAME.log" 2>&1 &
+      IFS=: read -r NAME SCALE SEEDS STEPS METHODS <<< "$X"
+      R="$RUNS/results/$NAME${METHODS:+_${METHODS//,/-}}"
+      CMD=(python -m experiments.nav2d $NAME --scale $SCALE ${SEEDS:+--seeds $SEEDS} ${STEPS:+--steps $STEPS}
+           ${METHODS:+--methods $METHODS} --runs "$RUNS" --results "$R")
+      echo "== ${CMD[*]}"
+      if [ -n "${SEQUENTIAL:-}" ]; then
+        T0=$(date +%s)
+        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 10 )) "${CMD[@]}" >> "$OUT/exp_$NAME.log" 2>&1
+        echo "exit $? after $(( $(date +%s) - T0 )) s"
+      else
+        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 10 )) "${CMD[@]}" >> "$OUT/exp_$NAME.log" 2>&1 &
+      fi
     done
     wait
     tail -n 3 "$OUT"/exp_*.log ;;

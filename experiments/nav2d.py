@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import shlex
 import sys
@@ -21,7 +22,8 @@ from typing import Any
 import numpy as np
 
 from hasd_jax import evaluate, plots, runner
-from hasd_jax.config import make_config
+from hasd_jax.config import ConfigError, make_config
+from hasd_jax.methods import get_method
 
 SMOKE = {"sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden": (32, 32), "sac.batch_size": 64,
          "sac.learning_starts": 1000, "feedback.start": 1500, "feedback.frequency": 600, "feedback.sessions": 4,
@@ -96,6 +98,41 @@ def train_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
         trainer, states = runner.train_group(group, resume=resume, progress=False)
         res = runner.evaluate_group(group, trainer, states, alphas=alphas)
         evaluate.write_json(os.path.join(group, DONE), {"steps": cfg.steps})
+    return _rows(res, tag, cfg, group)
+
+
+def stored_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
+    """`train_eval`'s rows from a group trained and evaluated earlier, read from its runs' stored
+    eval/metrics.json instead of re-evaluated: for groups trained on a GPU whose checkpoints did not
+    come back. Never trains; a group that is missing, unfinished, made with another config or
+    evaluated without one of `alphas` is a ConfigError naming it."""
+    group = os.path.join(out, cfg.env, cfg.method, tag)
+    if not _trained(group, cfg):
+        raise ConfigError(f"{group}: no finished group with this config to read (--stored-evals never trains)")
+    _, runs = runner.load_group(group)
+    # what evaluate_group would have evaluated: `alphas`, else an alpha-input method's training set
+    wanted = alphas if alphas is not None else (tuple(cfg.alpha_set) if get_method(cfg.method).alpha_input else None)
+    res = {}
+    for r in runs:
+        path = os.path.join(group, r["name"], "eval", "metrics.json")
+        try:
+            with open(path) as f:
+                m = json.load(f)
+        except (OSError, ValueError) as e:
+            raise ConfigError(f"{path}: no readable stored evaluation ({e})") from None
+        if wanted is not None:
+            per = m.get("per_alpha", {})
+            missing = [a for a in wanted if f"{a:g}" not in per]
+            if missing:
+                raise ConfigError(f"{path}: evaluated without alpha {missing[0]:g}")
+            m = {**m, "per_alpha": {f"{a:g}": per[f"{a:g}"] for a in wanted}}
+        res[r["name"]] = m
+    print(f"using the stored evaluation of {group}", flush=True)
+    return _rows(res, tag, cfg, group)
+
+
+def _rows(res: dict[str, dict], tag: str, cfg, group: str) -> list[dict]:
+    """One CSV row per (run, evaluated alpha) of `runner.evaluate_group`'s result."""
     rows = []
     for name, m in res.items():
         base = {"tag": tag, "run": name, "method": cfg.method, "env": cfg.env, "seed": m["seed"], "steps": cfg.steps,
@@ -178,9 +215,17 @@ def hypervolume_figure(path: str, hv_rows: list[dict]) -> None:
 
 
 def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
-    """One skills panel per row (its first-seed rollouts, filtered by alpha where given)."""
+    """One skills panel per row (its first-seed rollouts, filtered by alpha where given). Groups read
+    with --stored-evals have no rollouts here (they stayed on the GPU machine); their runs' own
+    plots/skills.png are tiled instead, one per run."""
     import envs_mjx
 
+    if not all(os.path.isfile(os.path.join(r["group"], r["run"], "eval", "rollouts.npz")) for r in rows):
+        runs = list(dict.fromkeys((r["group"], r["run"], str(r[title_key]) if r["method"] != "ahasd" else "alpha-HaSD")
+                                  for r in rows))
+        plots.image_grid(path, [os.path.join(g, run, "plots", "skills.png") for g, run, _ in runs],
+                         [t for _, _, t in runs])
+        return
     panels = []
     room = None
     for r in rows:
@@ -192,35 +237,41 @@ def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
 
 
 def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps: int | None = None,
-               budgets: tuple[int, ...] | None = None) -> list[dict]:
-    """Run one experiment; `steps` shortens the preset's runs (fast / paper scale on a GPU budget) and
-    `budgets` replaces the budget grid of nav2d_budget / nav2d_query_selection (a subset on a CPU)."""
+               budgets: tuple[int, ...] | None = None, methods: tuple[str, ...] = ALL_METHODS,
+               stored_evals: bool = False) -> list[dict]:
+    """Run one experiment; `steps` shortens the preset's runs (fast / paper scale on a GPU budget),
+    `budgets` replaces the budget grid of nav2d_budget / nav2d_query_selection (a subset on a CPU),
+    `methods` picks the methods of nav2d_skill_sets / nav2d_pareto, and `stored_evals` reads every
+    group's stored evaluation instead of training or re-evaluating (groups brought back from a GPU)."""
     out = os.path.join(runs, "experiments", scale)  # shared by all experiments of a scale
     rows: list[dict] = []
 
     def cfg_for(env: str, method: str, **overrides: Any):
         return scale_config(scale, env, method, seeds, steps, **overrides)
 
+    def group_rows(tag: str, cfg, alphas=None) -> list[dict]:
+        return (stored_eval if stored_evals else train_eval)(out, tag, cfg, alphas)
+
     if name == "nav2d_skill_sets":
-        for m in ALL_METHODS:
-            rows += train_eval(out, m, cfg_for("nav2d", m))
-        first = [next(r for r in rows if r["method"] == m) for m in ALL_METHODS]
+        for m in methods:
+            rows += group_rows(m, cfg_for("nav2d", m))
+        first = [next(r for r in rows if r["method"] == m) for m in methods]
         skills_panels(os.path.join(results, "figure.png"), first, "method")
     elif name == "nav2d_alpha":
-        rows += train_eval(out, "ahasd", cfg_for("nav2d", "ahasd"))
+        rows += group_rows("ahasd", cfg_for("nav2d", "ahasd"))
         skills_panels(os.path.join(results, "figure.png"), [r for r in rows if r["seed"] == rows[0]["seed"]], "alpha")
     elif name == "nav2d_alpha_generalisation":
         cfg = cfg_for("nav2d", "ahasd")
-        rows += train_eval(out, "ahasd", cfg, alphas=(0.0, 0.1, 0.2, 0.5, 1.0, 0.4, 0.7, 0.8, -1.0, 1.5, 2.0))
+        rows += group_rows("ahasd", cfg, alphas=(0.0, 0.1, 0.2, 0.5, 1.0, 0.4, 0.7, 0.8, -1.0, 1.5, 2.0))
         for r in rows:
             r["kind"] = ("seen" if r["alpha"] in cfg.alpha_set else
                          "interpolation" if 0 <= r["alpha"] <= 1 else "extrapolation")
         picks = [r for r in rows if r["seed"] == rows[0]["seed"] and r["alpha"] in (0.4, 0.7, 0.8, -1.0, 1.5, 2.0)]
         skills_panels(os.path.join(results, "figure.png"), picks, "alpha")
     elif name == "nav2d_pareto":
-        for m in ALL_METHODS:
-            rows += train_eval(out, m, cfg_for("nav2d", m))
-        rows += train_eval(out, "ahasd", cfg_for("nav2d", "ahasd"))
+        for m in methods:
+            rows += group_rows(m, cfg_for("nav2d", m))
+        rows += group_rows("ahasd", cfg_for("nav2d", "ahasd"))
         for r in rows:
             r["label"] = r["method"] if r["method"] != "ahasd" else f"a-HaSD {r['alpha']:g}"
         hv = pareto_figure(os.path.join(results, "figure.png"), rows, title="Nav2D Pareto front")
@@ -235,7 +286,7 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps
         hv_rows = []
         for m, b, sel in settings:
             cfg = cfg_for("nav2d", m, **{**_budget_overrides(scale, b), "feedback.selection": sel})
-            got = train_eval(out, f"{m}_{sel}_b{b}", cfg)
+            got = group_rows(f"{m}_{sel}_b{b}", cfg)
             for r in got:
                 r.update(budget=b, selection=sel, label=f"{m} {sel} {b}")
             rows += got
@@ -248,8 +299,7 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps
         hypervolume_figure(os.path.join(results, "hypervolume.png"), hv_rows)
     elif name == "nav2d_conflicting":
         for env in ("nav2d_north_east", "nav2d_stack3"):
-            rows += [dict(r, preference=env) for r in train_eval(out, env, cfg_for(env, "ahasd"),
-                                                                  alphas=(0.0, 0.2, 0.5))]
+            rows += [dict(r, preference=env) for r in group_rows(env, cfg_for(env, "ahasd"), alphas=(0.0, 0.2, 0.5))]
         skills_panels(os.path.join(results, "figure.png"), [r for r in rows if r["seed"] == rows[0]["seed"]], "alpha")
     else:
         raise ValueError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
@@ -302,7 +352,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budgets", default=None,
                    help="nav2d_budget / nav2d_query_selection: comma-separated total budgets instead of the grid "
                         "(results default to results/<name>/<scale>_b<b1>-<b2>...)")
+    p.add_argument("--methods", default=None,
+                   help="nav2d_skill_sets / nav2d_pareto: comma-separated methods instead of all six "
+                        f"({','.join(ALL_METHODS)})")
+    p.add_argument("--stored-evals", action="store_true",
+                   help="read every group's stored evaluation (eval/metrics.json) instead of training or "
+                        "re-evaluating: tables and figures from groups trained on a GPU whose checkpoints "
+                        "stayed there; a group missing one is an error")
     a = p.parse_args(argv)
+    methods = ALL_METHODS
+    if a.methods is not None:
+        if a.name not in ("nav2d_skill_sets", "nav2d_pareto"):
+            p.error("--methods applies to nav2d_skill_sets and nav2d_pareto")
+        methods = tuple(m.strip() for m in a.methods.split(","))
+        bad = [m for m in methods if m not in ALL_METHODS]
+        if bad or not methods or len(set(methods)) < len(methods):
+            p.error(f"--methods must be distinct names from {','.join(ALL_METHODS)}, got {a.methods!r}")
     budgets = None
     if a.budgets is not None:
         if a.name not in ("nav2d_budget", "nav2d_query_selection"):
@@ -315,7 +380,12 @@ def main(argv: list[str] | None = None) -> int:
             p.error("--budgets must be positive")
     seeds, results = prepare_results(p, a, "experiments.nav2d", argv,
                                      suffix="_b" + "-".join(map(str, budgets)) if budgets else "")
-    experiment(a.name, a.scale, seeds, results, a.runs, steps=a.steps, budgets=budgets)
+    try:
+        experiment(a.name, a.scale, seeds, results, a.runs, steps=a.steps, budgets=budgets, methods=methods,
+                   stored_evals=a.stored_evals)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(f"wrote {results}")
     return 0
 

@@ -57,6 +57,21 @@ def skills_figure(path: str, panels: Sequence[tuple[str, np.ndarray, np.ndarray]
     _save(fig, path)
 
 
+def image_grid(path: str, images: Sequence[str], titles: Sequence[str]) -> None:
+    """Saved figures side by side, one titled column each (skills panels of runs whose rollouts are
+    not on this machine, only their plots/skills.png)."""
+    pixels = [plt.imread(image) for image in images]
+    widths = [p.shape[1] / p.shape[0] for p in pixels]  # each column as wide as its image's aspect
+    fig, axes = plt.subplots(1, len(pixels), figsize=(3.2 * sum(widths), 3.6), squeeze=False,
+                             gridspec_kw={"width_ratios": widths})
+    for ax, image, title in zip(axes[0], pixels, titles):
+        ax.imshow(image)
+        ax.set_title(title, fontsize=10)
+        ax.axis("off")
+    fig.tight_layout()
+    _save(fig, path)
+
+
 def curves_figure(path: str, logs: Sequence[dict], keys: Sequence[str] = ("episode_return", "episode_cost",
                                                                          "skill_reward", "alpha_ent", "curve_coverage")) -> None:
     """Training curves from metrics.jsonl lines of one run."""

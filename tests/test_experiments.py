@@ -8,7 +8,7 @@ import pytest
 from experiments import nav2d
 
 
-@pytest.mark.parametrize("name", ["nav2d_alpha", "nav2d_alpha_generalisation", "nav2d_conflicting"])
+@pytest.mark.parametrize("name", ["nav2d_alpha", "nav2d_conflicting"])
 def test_experiment_smoke(tmp_path, name):
     res = tmp_path / "results"
     assert nav2d.main([name, "--scale", "smoke", "--results", str(res), "--runs", str(tmp_path / "runs")]) == 0
@@ -18,11 +18,68 @@ def test_experiment_smoke(tmp_path, name):
     alphas = {float(r["alpha"]) for r in rows}
     if name == "nav2d_alpha":
         assert alphas == {0.0, 0.1, 0.2, 0.5, 1.0}
-    elif name == "nav2d_alpha_generalisation":
-        assert {r["kind"] for r in rows} == {"seen", "interpolation", "extrapolation"} and -1.0 in alphas
     else:
         assert {r["preference"] for r in rows} == {"nav2d_north_east", "nav2d_stack3"}
     assert all(0 <= float(r["coverage_norm"]) <= 1.2 for r in rows)
+
+
+def test_stored_evaluations_rebuild_an_experiment_without_checkpoints(tmp_path, capsys):
+    """nav2d_alpha_generalisation trains alpha-HaSD and evaluates 11 alphas. With the checkpoints and
+    rollouts gone (a GPU group brought back as its small files), --stored-evals rebuilds nav2d_alpha
+    from those evaluations, the same numbers, and a figure from the runs' own skills plots; a group
+    never trained is one error line and exit 2, not a CPU training run."""
+    import shutil
+
+    runs = str(tmp_path / "runs")
+    gen = tmp_path / "gen"
+    assert nav2d.main(["nav2d_alpha_generalisation", "--scale", "smoke", "--results", str(gen), "--runs", runs]) == 0
+    gen_rows = list(csv.DictReader(open(gen / "metrics.csv")))
+    assert {r["kind"] for r in gen_rows} == {"seen", "interpolation", "extrapolation"}
+    assert {-1.0, 0.4, 2.0} <= {float(r["alpha"]) for r in gen_rows}
+    group = gen_rows[0]["group"]
+    shutil.rmtree(os.path.join(group, "checkpoints"))
+    for r in {r["run"] for r in gen_rows}:
+        os.remove(os.path.join(group, r, "eval", "rollouts.npz"))
+    res = tmp_path / "alpha"
+    argv = ["nav2d_alpha", "--scale", "smoke", "--results", str(res), "--runs", runs, "--stored-evals"]
+    assert nav2d.main(argv) == 0
+    assert "using the stored evaluation" in capsys.readouterr().out
+    rows = list(csv.DictReader(open(res / "metrics.csv")))
+    assert sorted(float(r["alpha"]) for r in rows if r["seed"] == "0") == [0.0, 0.1, 0.2, 0.5, 1.0]
+    seen = {(r["run"], r["alpha"]): r for r in gen_rows if r["kind"] == "seen"}
+    assert rows and all(r["coverage"] == seen[(r["run"], r["alpha"])]["coverage"]
+                        and r["alignment"] == seen[(r["run"], r["alpha"])]["alignment"] for r in rows)
+    assert os.path.getsize(res / "figure.png") > 10_000
+    # a method that never trained here: one line naming its group, nothing trained
+    assert nav2d.main(["nav2d_pareto", "--scale", "smoke", "--methods", "lsd", "--results", str(tmp_path / "p"),
+                       "--runs", runs, "--stored-evals"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "nav2d/lsd/lsd" in err and "never trains" in err
+    assert not os.path.exists(os.path.join(runs, "experiments", "smoke", "nav2d", "lsd"))
+
+
+def test_methods_option_picks_the_skill_set_methods(monkeypatch, tmp_path):
+    """--methods trains only the named methods of nav2d_pareto (then alpha-HaSD), in the order given."""
+    calls = []
+
+    def fake(out, tag, cfg, alphas=None):
+        calls.append(tag)
+        return [{"tag": tag, "run": "s0", "method": cfg.method, "env": cfg.env, "seed": 0, "steps": cfg.steps,
+                 "alpha": 0.2, "coverage": 10, "coverage_norm": 0.5, "alignment": 0.0, "alignment_norm": 0.5,
+                 "hazard_rate": 0.0, "skills_in_hazard": 0.0, "group": out}]
+
+    monkeypatch.setattr(nav2d, "train_eval", fake)
+    monkeypatch.chdir(tmp_path)
+    assert nav2d.main(["nav2d_pareto", "--scale", "quick", "--methods", "smerl,lsd", "--runs", "runs"]) == 0
+    assert calls == ["smerl", "lsd", "ahasd"]
+
+
+@pytest.mark.parametrize("argv", [["nav2d_pareto", "--methods", "lsd,sac"], ["nav2d_pareto", "--methods", "lsd,lsd"],
+                                  ["nav2d_alpha", "--methods", "lsd"]])
+def test_bad_methods_are_rejected(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        nav2d.main(argv)
+    assert e.value.code == 2 and "--methods" in capsys.readouterr().err
 
 
 def test_unknown_experiment_is_rejected():
