@@ -58,17 +58,23 @@ def test_stored_evaluations_rebuild_an_experiment_without_checkpoints(tmp_path, 
     assert not os.path.exists(os.path.join(runs, "experiments", "smoke", "nav2d", "lsd"))
 
 
-def test_methods_option_picks_the_skill_set_methods(monkeypatch, tmp_path):
-    """--methods trains only the named methods of nav2d_pareto (then alpha-HaSD), in the order given."""
+def _fake_training(monkeypatch, record) -> list:
+    """Replace nav2d.train_eval by one fixed row per group; returns the list of record(tag, cfg) per call."""
     calls = []
 
     def fake(out, tag, cfg, alphas=None):
-        calls.append(tag)
+        calls.append(record(tag, cfg))
         return [{"tag": tag, "run": "s0", "method": cfg.method, "env": cfg.env, "seed": 0, "steps": cfg.steps,
                  "alpha": 0.2, "coverage": 10, "coverage_norm": 0.5, "alignment": 0.0, "alignment_norm": 0.5,
                  "hazard_rate": 0.0, "skills_in_hazard": 0.0, "group": out}]
 
     monkeypatch.setattr(nav2d, "train_eval", fake)
+    return calls
+
+
+def test_methods_option_picks_the_skill_set_methods(monkeypatch, tmp_path):
+    """--methods trains only the named methods of nav2d_pareto (then alpha-HaSD), in the order given."""
+    calls = _fake_training(monkeypatch, lambda tag, cfg: tag)
     monkeypatch.chdir(tmp_path)
     assert nav2d.main(["nav2d_pareto", "--scale", "quick", "--methods", "smerl,lsd", "--runs", "runs"]) == 0
     assert calls == ["smerl", "lsd", "ahasd"]
@@ -90,15 +96,7 @@ def test_unknown_experiment_is_rejected():
 def test_budgets_option_replaces_the_grid_and_names_the_results(monkeypatch, tmp_path):
     """--budgets runs only those budgets (queries per session = budget / sessions) into
     results/<name>/<scale>_b<...>; training is faked here, the real grid runs in test_experiments_grid_budget."""
-    calls = []
-
-    def fake(out, tag, cfg, alphas=None):
-        calls.append((tag, cfg.feedback.queries))
-        return [{"tag": tag, "run": "s0", "method": cfg.method, "env": cfg.env, "seed": 0, "steps": cfg.steps,
-                 "alpha": 0.2, "coverage": 10, "coverage_norm": 0.5, "alignment": 0.0, "alignment_norm": 0.5,
-                 "hazard_rate": 0.0, "skills_in_hazard": 0.0, "group": out}]
-
-    monkeypatch.setattr(nav2d, "train_eval", fake)
+    calls = _fake_training(monkeypatch, lambda tag, cfg: (tag, cfg.feedback.queries))
     monkeypatch.chdir(tmp_path)
     assert nav2d.main(["nav2d_budget", "--scale", "quick", "--budgets", "60,600", "--runs", "runs"]) == 0
     assert calls == [(f"{m}_uniform_b{b}", b // 6) for m in ("hasd", "smerl_pbrl", "ahasd") for b in (60, 600)]
