@@ -221,10 +221,15 @@ def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
     import envs_mjx
 
     if not all(os.path.isfile(os.path.join(r["group"], r["run"], "eval", "rollouts.npz")) for r in rows):
-        runs = list(dict.fromkeys((r["group"], r["run"], str(r[title_key]) if r["method"] != "ahasd" else "alpha-HaSD")
-                                  for r in rows))
-        plots.image_grid(path, [os.path.join(g, run, "plots", "skills.png") for g, run, _ in runs],
-                         [t for _, _, t in runs])
+        # one image per run; an alpha-input run's image already has a panel per alpha
+        runs = list(dict.fromkeys(
+            (os.path.join(r["group"], r["run"], "plots", "skills.png"),
+             f"{r['method']} {r['env']}" if get_method(r["method"]).alpha_input else str(r[title_key]))
+            for r in rows))
+        missing = [png for png, _ in runs if not os.path.isfile(png)]
+        if missing:
+            raise ConfigError(f"{missing[0]}: neither rollouts nor a skills plot to draw {path} from")
+        plots.image_grid(path, [png for png, _ in runs], [t for _, t in runs])
         return
     panels = []
     room = None

@@ -50,6 +50,10 @@ def test_stored_evaluations_rebuild_an_experiment_without_checkpoints(tmp_path, 
     assert rows and all(r["coverage"] == seen[(r["run"], r["alpha"])]["coverage"]
                         and r["alignment"] == seen[(r["run"], r["alpha"])]["alignment"] for r in rows)
     assert os.path.getsize(res / "figure.png") > 10_000
+    # without its skills plot either, the figure has nothing to draw from: one error line, exit 2
+    os.remove(os.path.join(group, "s0", "plots", "skills.png"))
+    assert nav2d.main(argv) == 2
+    assert "skills plot" in capsys.readouterr().err
     # a method that never trained here: one line naming its group, nothing trained
     assert nav2d.main(["nav2d_pareto", "--scale", "smoke", "--methods", "lsd", "--results", str(tmp_path / "p"),
                        "--runs", runs, "--stored-evals"]) == 2
