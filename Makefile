@@ -20,6 +20,8 @@ LABELS  ?=
 MODEL   ?=
 EPOCHS  ?=
 ROBOTS  ?=
+METHODS ?=
+STORED  ?=
 comma := ,
 
 TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS) --out $(OUT) \
@@ -60,10 +62,11 @@ bench-sharding: install  ## runs/s of the Nav2D alpha grid sharded over 1..all l
 bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
 	$(BIN)/python -m experiments.bench_rooms --compile-workers 8 --out results/bench/rooms_$(shell date +%Y%m%d).json
 
-experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|fast|paper [STEPS=] [SEEDS=] [ROBOTS=] [BUDGETS=] -> results/<NAME>/<SCALE>/
+experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|fast|paper [STEPS=] [SEEDS=] [ROBOTS=] [BUDGETS=] [METHODS=] [STORED=1] -> results/<NAME>/<SCALE>/
 	@test -n "$(NAME)" || (echo "error: give NAME=<experiment>" >&2; exit 2)
 	$(BIN)/python -m experiments.nav2d $(NAME) --scale $(SCALE) $(if $(STEPS),--steps $(STEPS)) $(if $(filter command line,$(origin SEEDS)),--seeds $(SEEDS)) \
-		$(if $(ROBOTS),--robots $(ROBOTS)) $(if $(BUDGETS),--budgets $(BUDGETS))
+		$(if $(ROBOTS),--robots $(ROBOTS)) $(if $(BUDGETS),--budgets $(BUDGETS)) $(if $(METHODS),--methods $(METHODS)) \
+		$(if $(STORED),--stored-evals)
 
 label: install  ## make label RUN=runs/nav2d/hasd/<name>/<run> [PORT=8765 ANNOTATOR=me]
 	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
