@@ -84,14 +84,6 @@ def test_methods_option_picks_the_skill_set_methods(monkeypatch, tmp_path):
     assert calls == ["smerl", "lsd", "ahasd"]
 
 
-@pytest.mark.parametrize("argv", [["nav2d_pareto", "--methods", "lsd,sac"], ["nav2d_pareto", "--methods", "lsd,lsd"],
-                                  ["nav2d_alpha", "--methods", "lsd"]])
-def test_bad_methods_are_rejected(argv, capsys):
-    with pytest.raises(SystemExit) as e:
-        nav2d.main(argv)
-    assert e.value.code == 2 and "--methods" in capsys.readouterr().err
-
-
 def test_unknown_experiment_is_rejected():
     with pytest.raises(SystemExit):
         nav2d.main(["nav2d_everything"])
@@ -111,11 +103,13 @@ def test_budgets_option_replaces_the_grid_and_names_the_results(monkeypatch, tmp
 
 
 @pytest.mark.parametrize("argv", [["nav2d_alpha", "--budgets", "40"], ["nav2d_budget", "--budgets", "40,x"],
-                                  ["nav2d_budget", "--budgets", "0,40"]])
-def test_bad_budgets_are_rejected(argv, capsys):
+                                  ["nav2d_budget", "--budgets", "0,40"], ["nav2d_pareto", "--methods", "lsd,sac"],
+                                  ["nav2d_pareto", "--methods", "lsd,lsd"], ["nav2d_alpha", "--methods", "lsd"]])
+def test_bad_options_are_rejected(argv, capsys):
+    """A bad --budgets or --methods is one argparse error naming the option, exit 2."""
     with pytest.raises(SystemExit) as e:
         nav2d.main(argv)
-    assert e.value.code == 2 and "--budgets" in capsys.readouterr().err
+    assert e.value.code == 2 and argv[1] in capsys.readouterr().err
 
 
 def test_a_cut_group_is_resumed_not_retrained(tmp_path, capsys):
