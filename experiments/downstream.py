@@ -76,7 +76,7 @@ def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None,
     if skill_steps:
         cfg = dataclasses.replace(cfg, steps=skill_steps)
         validate(cfg)
-    group = os.path.join(out, cfg.env, cfg.method, method)
+    group = runner.group_path(out, cfg, method)
     if reuse and os.path.isfile(os.path.join(group, "config.json")):
         try:
             if runner.load_group(group)[0] == cfg:

@@ -117,12 +117,11 @@ for STAGE in ${STAGES:-bench}; do
       CMD=(python -m experiments.nav2d $NAME --scale $SCALE ${SEEDS:+--seeds $SEEDS} ${STEPS:+--steps $STEPS}
            ${METHODS:+--methods $METHODS} --runs "$RUNS" --results "$R")
       echo "== ${CMD[*]}"
+      run_exp() { XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 10 )) "${CMD[@]}" >> "$OUT/exp_$NAME.log" 2>&1; }
       if [ -n "${SEQUENTIAL:-}" ]; then
-        T0=$(date +%s)
-        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 10 )) "${CMD[@]}" >> "$OUT/exp_$NAME.log" 2>&1
-        echo "exit $? after $(( $(date +%s) - T0 )) s"
+        T0=$(date +%s); run_exp; echo "exit $? after $(( $(date +%s) - T0 )) s"
       else
-        XLA_PYTHON_CLIENT_MEM_FRACTION=$FRAC timeout $(( $(left) - 10 )) "${CMD[@]}" >> "$OUT/exp_$NAME.log" 2>&1 &
+        run_exp &
       fi
     done
     wait

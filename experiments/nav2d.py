@@ -85,7 +85,7 @@ def train_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
     """Train one vmapped group (or reuse it: experiments share their runs, so e.g. nav2d_pareto
     after nav2d_skill_sets trains only alpha-HaSD) and evaluate it; one row per (run, alpha).
     A group cut mid-run with the same config is resumed from its last checkpoint."""
-    group = os.path.join(out, cfg.env, cfg.method, tag)
+    group = runner.group_path(out, cfg, tag)
     if _trained(group, cfg):
         print(f"reusing {group}", flush=True)
         res = runner.evaluate_group(group, alphas=alphas)
@@ -106,12 +106,11 @@ def stored_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
     eval/metrics.json instead of re-evaluated: for groups trained on a GPU whose checkpoints did not
     come back. Never trains; a group that is missing, unfinished, made with another config or
     evaluated without one of `alphas` is a ConfigError naming it."""
-    group = os.path.join(out, cfg.env, cfg.method, tag)
+    group = runner.group_path(out, cfg, tag)
     if not _trained(group, cfg):
         raise ConfigError(f"{group}: no finished group with this config to read (--stored-evals never trains)")
     _, runs = runner.load_group(group)
-    # what evaluate_group would have evaluated: `alphas`, else an alpha-input method's training set
-    wanted = alphas if alphas is not None else (tuple(cfg.alpha_set) if get_method(cfg.method).alpha_input else None)
+    wanted = runner.eval_alphas(cfg, alphas)  # what evaluate_group would have evaluated
     res = {}
     for r in runs:
         path = os.path.join(group, r["name"], "eval", "metrics.json")

@@ -27,6 +27,7 @@ import numpy as np
 
 from hasd_jax import evaluate, plots, preference, sharding
 from hasd_jax.config import CDPConfig, ConfigError, FeedbackConfig, SACConfig, SkillConfig, TrainConfig, validate
+from hasd_jax.methods import get_method
 from hasd_jax.train import Trainer, make_trainer, run_keys_and_alphas, run_table, summarise
 
 
@@ -59,6 +60,19 @@ def _versions() -> dict:
             "device": str(jax.devices()[0]), "backend": jax.default_backend()}
 
 
+def group_path(out: str, cfg: TrainConfig, name: str) -> str:
+    """Where a group of `cfg` named `name` lives under `out`: <out>/<env>/<method>/<name>."""
+    return os.path.join(out, cfg.env, cfg.method, name)
+
+
+def eval_alphas(cfg: TrainConfig, alphas: tuple[float, ...] | None) -> tuple[float, ...] | None:
+    """The alphas `evaluate_group` rolls out: those asked, else an alpha-input method's training set,
+    else None (each run at its own alpha)."""
+    if alphas is not None:
+        return tuple(alphas)
+    return tuple(cfg.alpha_set) if get_method(cfg.method).alpha_input else None
+
+
 def create_group(cfg: TrainConfig, out: str, name: str | None, overwrite: bool = False) -> str:
     """Make the run directory (refusing to overwrite unless told) and write the configs.
 
@@ -67,7 +81,7 @@ def create_group(cfg: TrainConfig, out: str, name: str | None, overwrite: bool =
     if jax.process_count() > 1 and not name:
         raise ConfigError("a multi-host run needs --name: every host must agree on the run directory")
     name = name or dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    group = os.path.join(out, cfg.env, cfg.method, name)
+    group = group_path(out, cfg, name)
     if os.path.exists(group) and not overwrite:
         raise ConfigError(f"run directory {group} exists; pass --resume to continue it or --overwrite to replace it")
     sharding.barrier("create_group:checked")
@@ -483,7 +497,7 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
     actors = _host_actors(states)
     if actors is None:
         return {}
-    eval_alphas = alphas if alphas is not None else (tuple(cfg.alpha_set) if trainer.method.alpha_input else None)
+    alphas = eval_alphas(cfg, alphas)
     results = {}
     rollout = evaluate.make_rollout(trainer, sample_actions)
     eval_dir, skills_png = ("eval_sampled", "skills_sampled.png") if sample_actions else ("eval", "skills.png")
@@ -492,16 +506,16 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         key = jax.random.PRNGKey(10_000 + r["seed"])
         run_dir = os.path.join(group, r["name"])
         os.makedirs(os.path.join(run_dir, eval_dir), exist_ok=True)
-        if eval_alphas is None:
+        if alphas is None:
             parts = [(None, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=r["alpha"],
                                                     rollout=rollout))]
         else:
             parts = [(a, evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=a, rollout=rollout))
-                     for a in eval_alphas]
+                     for a in alphas]
         merged = {k: np.concatenate([p[k] for _, p in parts], 0) for k in parts[0][1]}
         evaluate.save_rollouts(os.path.join(run_dir, eval_dir, "rollouts.npz"), merged)
         metrics = evaluate.metrics_from_rollouts(merged, trainer.env.room)
-        if eval_alphas is not None:
+        if alphas is not None:
             metrics["per_alpha"] = {f"{a:g}": evaluate.metrics_from_rollouts(p, trainer.env.room) for a, p in parts}
         metrics.update({k: float(v[i]) for k, v in agreement.items()})
         metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], "alpha": r["alpha"],
