@@ -223,7 +223,8 @@ def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
         # one image per run; an alpha-input run's image already has a panel per alpha
         runs = list(dict.fromkeys(
             (os.path.join(r["group"], r["run"], "plots", "skills.png"),
-             f"{r['method']} {r['env']}" if get_method(r["method"]).alpha_input else str(r[title_key]))
+             f"{r['method']} {r['env']}, seed {r['seed']}" if get_method(r["method"]).alpha_input
+             else f"{r[title_key]}, seed {r['seed']}")  # the image has its own title; say which seed it is
             for r in rows))
         missing = [png for png, _ in runs if not os.path.isfile(png)]
         if missing:
