@@ -27,7 +27,7 @@ import numpy as np
 
 from hasd_jax import tqc
 from hasd_jax.config import make_config
-from hasd_jax.train import make_trainer, run_keys_and_alphas
+from hasd_jax.train import make_trainer, run_inputs
 
 
 def bare_tqc(cfg, obs_dim: int, act_dim: int, runs: int, updates: int) -> float:
@@ -72,7 +72,7 @@ def full_step(env: str, method: str, runs: int, steps: int, preset: str = "paper
     steps = max(1, round(steps / T)) * T
     n = steps - 1 if per_step_path else steps
     init, chunk = tr.jitted()
-    states = init(*run_keys_and_alphas(cfg))
+    states = init(run_inputs(cfg))
     state_bytes = _tree_bytes(states)
     states, _ = chunk(states, 0, tr.update_start)  # fill past learning_starts
     jax.block_until_ready(states)

@@ -23,22 +23,22 @@ import jax
 from hasd_jax import sharding
 from hasd_jax.cli import parse_floats, parse_overrides
 from hasd_jax.config import make_config
-from hasd_jax.train import make_trainer, run_keys_and_alphas
+from hasd_jax.train import make_trainer, run_inputs
 
 
 def time_layout(cfg, devices: int | None, steps: int) -> dict:
     """Env-steps/s of `steps` scan steps of every run, the runs sharded over `devices` (None: the
     unsharded path)."""
     tr = make_trainer(cfg)
-    keys, alphas = run_keys_and_alphas(cfg)
+    inputs = run_inputs(cfg)
     rs = sharding.make_run_sharding(devices, cfg.num_runs)
     if rs is None:
         init, chunk = tr.jitted()
     else:
         init, chunk = rs.jitted(tr)
-        keys, alphas = rs.pad(keys, alphas)
+        inputs = rs.pad(inputs)
     t = time.perf_counter()
-    states = init(keys, alphas)
+    states = init(inputs)
     warm = tr.update_start  # whole episodes, so the chunks take the episode scan
     steps = max(1, round(steps / tr.horizon)) * tr.horizon
     states, _ = chunk(states, 0, warm)  # up to the first update (also compiles)

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 METHODS = ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl", "cdp")
+FEEDBACK_METHODS = ("hasd", "ahasd", "smerl_pbrl", "cdp")  # those with a reward model learned from preferences
 SELECTIONS = ("uniform", "disagreement", "entropy")
 PRESETS = ("quick", "paper", "fast")
 FAST_ENVS = 16  # envs per run in the `fast` preset
@@ -115,6 +116,9 @@ class TrainConfig:
     seeds: int = 1
     seed: int = 0  # first seed; runs use seed, seed + 1, ...
     alphas: tuple[float, ...] = (0.2,)  # HaSD: one run per alpha (vmapped)
+    # One run per total feedback budget (vmapped), each asking max(1, budget // sessions) queries per
+    # session; () = one budget, the preset's queries x sessions (every group before the budget axis).
+    budgets: tuple[int, ...] = ()
     alpha_set: tuple[float, ...] = AHASD_ALPHAS  # alpha-HaSD: sampled per episode
     buffer_size: int = 1_000_000  # transitions
     chunk: int = 25_000  # env steps per jitted call (progress, logging, checkpoints)
@@ -162,12 +166,29 @@ class TrainConfig:
         return tuple(self.alphas) if self.method in ("hasd",) else (0.0,)
 
     @property
+    def run_budgets(self) -> tuple[int, ...]:
+        """The total feedback budget of each run of the budget axis: `budgets`, else the preset's one."""
+        return tuple(self.budgets) or (self.feedback.budget,)
+
+    def session_queries(self, budget: int) -> int:
+        """Queries per session of a run with this total budget (the last `budget % sessions` go unasked)."""
+        return max(1, budget // self.feedback.sessions)
+
+    @property
+    def group_feedback(self) -> FeedbackConfig:
+        """The feedback config the reward modules are built with: the largest run's queries per session
+        (static shapes: candidate pool, top-k, dataset capacity); each run asks its own count of them.
+        Without a budget axis, `feedback` itself."""
+        queries = max(self.session_queries(b) for b in self.run_budgets)
+        return self.feedback if queries == self.feedback.queries else replace(self.feedback, queries=queries)
+
+    @property
     def num_runs(self) -> int:
-        return self.seeds * len(self.run_alphas)
+        return self.seeds * len(self.run_alphas) * len(self.run_budgets)
 
     @property
     def uses_feedback(self) -> bool:
-        return self.method in ("hasd", "ahasd", "smerl_pbrl", "cdp")
+        return self.method in FEEDBACK_METHODS
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -329,6 +350,7 @@ def validate(cfg: TrainConfig) -> None:
         _check(math.isfinite(a), f"alpha must be finite, got {a}")
         _check(a >= 0, f"alpha must be >= 0 for training, got {a} (the paper warns that a negative alpha "
                        "learns skills contrary to human values)")
+    _check_budgets(cfg)
     s, k, f = cfg.sac, cfg.skill, cfg.feedback
     for name in ("utd", "policy_delay", "batch_size", "n_critics", "n_quantiles"):
         _check(getattr(s, name) > 0, f"sac.{name} must be positive")
@@ -376,3 +398,19 @@ def validate(cfg: TrainConfig) -> None:
         last = f.start + (f.sessions - 1) * f.frequency
         _check(last < c.switch, f"cdp: the last feedback session (step {last}) must come before cdp.switch "
                                 f"({c.switch}): the preferred region is fit once, at the switch")
+
+
+def _check_budgets(cfg: TrainConfig) -> None:
+    """A budget axis needs a reward model to spend it on, and simulated labels: a person labels every
+    run's queries in one session (runner.human_session), which is not split per budget."""
+    _check(isinstance(cfg.budgets, (tuple, list)), f"budgets must be a tuple of integers, got {cfg.budgets!r}")
+    if not cfg.budgets:
+        return
+    _check(cfg.uses_feedback, f"budgets apply to methods with a reward model ({', '.join(FEEDBACK_METHODS)}); "
+                              f"{cfg.method} has none")
+    for b in cfg.budgets:
+        _check(isinstance(b, int) and not isinstance(b, bool) and b > 0,
+               f"budgets must be positive integers, got {b!r}")
+    _check(len(set(cfg.budgets)) == len(cfg.budgets), f"budgets must be distinct, got {tuple(cfg.budgets)}")
+    _check(cfg.feedback.teacher != "human", "budgets need a simulated teacher: TEACHER=human labels one budget "
+                                            "per group (drop --budgets or the human teacher)")

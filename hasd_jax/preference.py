@@ -4,6 +4,10 @@ One feedback session = sample candidate segment pairs from the replay buffer, pi
 (uniform, ensemble disagreement or entropy; the first session is always uniform), label them with
 the teacher, append them to a fixed-capacity dataset (capacity = budget) and train the Bradley-Terry
 reward ensemble for up to `max_epochs` epochs (early stop at `stop_accuracy` train accuracy).
+
+A group with a budget axis (TrainConfig.budgets) builds its modules for its largest run's `queries`
+(static shapes); a run that asks fewer passes its own count as `queries` to the functions below,
+and then draws, selects and stores exactly what a run of its own with that many queries would.
 """
 from __future__ import annotations
 
@@ -114,8 +118,19 @@ def teacher_labels(key: jax.Array, ret1: jax.Array, ret2: jax.Array, cfg) -> tup
 
 # ---------------------------------------------------------------------------------------------
 # Query selection
-def select_queries(m: RewardModules, params, key: jax.Array, pairs_x: jax.Array, first: jax.Array) -> jax.Array:
-    """Indices of `queries` pairs among the candidates (uniform on the first session)."""
+def pool_size(cfg, queries):
+    """Candidate pairs a session of `queries` queries draws: as many (uniform) or `candidates` times as many."""
+    return queries * (1 if cfg.selection == "uniform" else cfg.candidates)
+
+
+def select_queries(m: RewardModules, params, key: jax.Array, pairs_x: jax.Array, first: jax.Array,
+                   queries: jax.Array | None = None) -> jax.Array:
+    """Indices of `cfg.queries` pairs among the candidates (uniform on the first session), best first.
+
+    `queries` (a run asking fewer): only the first `pool_size(queries)` candidates are scored, the pool
+    a run of its own draws, so the first `queries` indices are that run's picks (random scores are
+    prefix-stable: the same numbers a smaller draw gives) and the rest are not to be asked.
+    """
     cfg = m.cfg
     k_rand, _ = jax.random.split(key)
     random_score = jax.random.uniform(k_rand, pairs_x.shape[:1])
@@ -129,6 +144,8 @@ def select_queries(m: RewardModules, params, key: jax.Array, pairs_x: jax.Array,
         else:  # entropy
             score = jnp.mean(-jnp.sum(p * jnp.log(p + 1e-12), -1), axis=0)
         score = jnp.where(first, random_score, score)
+    if queries is not None:
+        score = jnp.where(jnp.arange(score.shape[0]) < pool_size(cfg, queries), score, -jnp.inf)
     return jax.lax.top_k(score, cfg.queries)[1]
 
 
@@ -214,47 +231,63 @@ def ranking_agreement(pred: jax.Array, true: jax.Array) -> dict[str, jax.Array]:
     return {"rpsi_pair_agreement": agree, "rpsi_return_corr": corr}
 
 
-def propose_queries(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array):
-    """Candidate pairs from the buffer, narrowed to `queries` by the selection rule.
+def propose_queries(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array,
+                    queries: jax.Array | None = None):
+    """Candidate pairs from the buffer, narrowed to `cfg.queries` by the selection rule.
 
-    Returns x (Q, 2, L, in) = concat(obs, action) of both segments and their teacher features.
+    Returns x (Q, 2, L, in) = concat(obs, action) of both segments and their teacher features. With
+    `queries` (a run asking fewer) the first `queries` rows are the pairs a run of its own would ask:
+    segments are drawn i.i.d. and prefix-stable, and pair i is segments (i, pool + i) as in that
+    run's draw of 2 x pool segments; the other rows are not to be asked (`add_labels`).
     """
     cfg = m.cfg
     k_seg, k_sel = jax.random.split(key)
-    n_cand = cfg.queries * (1 if cfg.selection == "uniform" else cfg.candidates)
+    n_cand = pool_size(cfg, cfg.queries)
+    pool = n_cand if queries is None else pool_size(cfg, queries)
     segs = replay.sample_segments(buf, k_seg, 2 * n_cand, cfg.segment, cfg.recent_episodes)
-    x = jnp.concatenate([segs["obs"], segs["action"]], -1)  # (2N, L, in)
-    x = jnp.stack([x[:n_cand], x[n_cand:]], 1)  # (N, 2, L, in)
-    idx = select_queries(m, s.params, k_sel, x, s.sessions == 0)
-    feats = jax.tree.map(lambda v: jnp.stack([v[:n_cand], v[n_cand:]], 1)[idx], segs["feats"])
+    second = jnp.arange(n_cand) + pool  # < 2N since pool <= N
+    pair = lambda v: jnp.stack([v[:n_cand], v[second]], 1)  # noqa: E731  (2N, ...) -> (N, 2, ...)
+    x = pair(jnp.concatenate([segs["obs"], segs["action"]], -1))  # (N, 2, L, in)
+    idx = select_queries(m, s.params, k_sel, x, s.sessions == 0, queries)
+    feats = jax.tree.map(lambda v: pair(v)[idx], segs["feats"])
     return x[idx], feats
 
 
 def apply_labels(m: RewardModules, s: RewardState, x: jax.Array, label: jax.Array, valid: jax.Array,
-                 key: jax.Array) -> RewardState:
-    """Append a session's labelled pairs (from any teacher) and retrain the ensemble."""
-    data = add_labels(s.data, x, label, valid)
+                 key: jax.Array, queries: jax.Array | None = None) -> RewardState:
+    """Append a session's labelled pairs (from any teacher; the first `queries` of them, default all)
+    and retrain the ensemble."""
+    data = add_labels(s.data, x, label, valid, queries)
     params, opt, acc, epochs = train_reward(m, s.params, s.opt, data, key)
     return s.replace(params=params, opt=opt, data=data, sessions=s.sessions + 1, accuracy=acc, epochs=epochs)
 
 
-def feedback_session(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array) -> RewardState:
-    """Ask `queries` new labels of the simulated teacher and retrain the reward ensemble."""
+def feedback_session(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array,
+                     queries: jax.Array | None = None) -> RewardState:
+    """Ask `queries` (default `cfg.queries`) new labels of the simulated teacher and retrain the
+    reward ensemble."""
     k_prop, k_lab, k_train = jax.random.split(key, 3)
-    x, feats = propose_queries(m, s, buf, k_prop)
+    x, feats = propose_queries(m, s, buf, k_prop, queries)
     rets = teacher_returns(m, feats)  # (Q, 2)
     label, valid = teacher_labels(k_lab, rets[:, 0], rets[:, 1], m.cfg)
-    return apply_labels(m, s, x, label, valid, k_train)
+    return apply_labels(m, s, x, label, valid, k_train, queries)
 
 
-def add_labels(data: PrefData, seg: jax.Array, label: jax.Array, valid: jax.Array) -> PrefData:
-    """Append a session's labelled pairs at the dataset's write position (dropping what overflows)."""
+def add_labels(data: PrefData, seg: jax.Array, label: jax.Array, valid: jax.Array,
+               asked: jax.Array | None = None) -> PrefData:
+    """Append a session's labelled pairs at the dataset's write position (dropping what overflows).
+
+    `asked` (default: all): only the first `asked` pairs were asked. The others are written as not
+    valid and the write position advances by `asked`, so the next session overwrites them and the
+    dataset holds exactly the labels of a run that asked `asked` per session.
+    """
     n = label.shape[0]
+    asked = n if asked is None else asked
     pos = data.count + jnp.arange(n)
     pos = jnp.where(pos < data.label.shape[0], pos, data.label.shape[0])  # out of range: dropped
     return data.replace(
         seg=data.seg.at[pos].set(seg, mode="drop"),
         label=data.label.at[pos].set(label, mode="drop"),
-        valid=data.valid.at[pos].set(valid, mode="drop"),
-        count=data.count + n,
+        valid=data.valid.at[pos].set(valid & (jnp.arange(n) < asked), mode="drop"),
+        count=data.count + asked,
     )

@@ -1,9 +1,9 @@
 """Run directories, chunked training with checkpoints and resume, the NaN guard, evaluation.
 
-    runs/<env>/<method>/<name>/           one invocation: a vmapped group of runs (seeds x alpha)
+    runs/<env>/<method>/<name>/           one invocation: a vmapped group of runs (alpha x budget x seed)
       config.json                          resolved config, versions, device, the run table
       checkpoints/                         orbax, the whole vmapped state (buffer, dataset, key ...)
-      <run>/config.json                    this run's config (its seed and alpha)
+      <run>/config.json                    this run's config (its seed, alpha and budget)
       <run>/metrics.jsonl                  one line per chunk
       <run>/eval/rollouts.npz, metrics.json
       <run>/plots/skills.png, curves.png
@@ -19,7 +19,7 @@ import json
 import os
 import shutil
 import time
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -28,7 +28,7 @@ import numpy as np
 from hasd_jax import evaluate, plots, preference, sharding
 from hasd_jax.config import CDPConfig, ConfigError, FeedbackConfig, SACConfig, SkillConfig, TrainConfig, validate
 from hasd_jax.methods import get_method
-from hasd_jax.train import Trainer, make_trainer, run_keys_and_alphas, run_table, summarise
+from hasd_jax.train import RunInputs, Trainer, make_trainer, run_inputs, run_table, summarise
 
 
 class RunFailed(RuntimeError):
@@ -49,7 +49,9 @@ def config_from_dict(d: dict) -> TrainConfig:
 
 
 def run_name(cfg: TrainConfig, r: dict) -> str:
-    return f"s{r['seed']}" + (f"_a{r['alpha']:g}" if cfg.method == "hasd" else "")
+    """s<seed>, then _a<alpha> for HaSD and _b<budget> in a group with a budget axis."""
+    return (f"s{r['seed']}" + (f"_a{r['alpha']:g}" if cfg.method == "hasd" else "")
+            + (f"_b{r['budget']}" if "budget" in r else ""))
 
 
 def _versions() -> dict:
@@ -119,7 +121,8 @@ def _manager(group: str):
     import orbax.checkpoint as ocp
 
     return ocp.CheckpointManager(os.path.abspath(os.path.join(group, "checkpoints")),
-                                 options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True))
+                                 options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True),
+                                 item_handlers=ocp.StandardCheckpointHandler())  # also reads item_metadata
 
 
 _DRAIN_S = 60.0  # at most this long for tensorstore reads still in flight after a failed restore
@@ -185,7 +188,13 @@ def save_checkpoint(group: str, step: int, states: Any) -> None:
     mngr.close()
 
 
-def restore_checkpoint(group: str, abstract: Any) -> tuple[int, Any] | None:
+def restore_checkpoint(group: str, abstract: Any, fresh: Callable[[list[int]], list] | None = None
+                       ) -> tuple[int, Any] | None:
+    """The last checkpoint as `abstract`'s tree, or None without one.
+
+    Leaves are stored by position. A checkpoint written before leaves were appended to the state
+    (RunState.run_queries) lacks the last ones: those come from `fresh(positions)`, the group's init
+    values (zeros without it). Any other missing leaf is a broken checkpoint."""
     import orbax.checkpoint as ocp
 
     if not os.path.isdir(os.path.join(group, "checkpoints")):
@@ -197,13 +206,19 @@ def restore_checkpoint(group: str, abstract: Any) -> tuple[int, Any] | None:
             mngr.close()
             return None
         try:
-            payload = mngr.restore(step, args=ocp.args.StandardRestore(_nonempty(abstract)))
-            states = _refill(abstract, payload)
+            target = _nonempty(abstract)
+            stored = set(mngr.item_metadata(step).tree)
+            missing = [int(k) for k in target if k not in stored]
+            if missing and min(missing) <= max(int(k) for k in stored):
+                raise ValueError(f"leaf {min(missing)} missing")
+            payload = mngr.restore(step, args=ocp.args.StandardRestore({k: target[k] for k in target if k in stored}))
         except Exception as e:
             raise ConfigError(f"broken checkpoint {group}/checkpoints/{step}: {type(e).__name__}") from None
         finally:
             mngr.close()
-    return int(step), states
+    if missing and fresh is not None:
+        payload = {**payload, **{str(i): x for i, x in zip(missing, fresh(missing))}}
+    return int(step), _refill(abstract, payload)
 
 
 # -----------------------------------------------------------------------------------------
@@ -277,30 +292,39 @@ def human_session(trainer: Trainer, states: Any, step: int, live: Any, timeout: 
 
 
 def _setup_states(group: str, cfg: TrainConfig, trainer: Trainer, runs: list[dict], devices: int | None,
-                  resume: bool) -> tuple[Any, Any, Any, Any, Any]:
-    """(init, chunk, keys, alphas, run sharding or None): one device as ever, or the run axis
-    sharded over `devices` (hasd_jax/sharding.py; keys and alphas padded to the mesh)."""
-    keys, alphas = run_keys_and_alphas(cfg)
+                  resume: bool) -> tuple[Any, Any, RunInputs, Any]:
+    """(init, chunk, run inputs, run sharding or None): one device as ever, or the run axis
+    sharded over `devices` (hasd_jax/sharding.py; the run inputs padded to the mesh)."""
+    inputs = run_inputs(cfg)
     if resume:
         devices = sharding.devices_for_group(group, devices)
     rs = sharding.make_run_sharding(devices, len(runs))
     if resume:
         sharding.check_resumable(group, rs, len(runs))
     if rs is None:
-        return (*trainer.jitted(), keys, alphas, None)
-    return (*rs.jitted(trainer), *rs.pad(keys, alphas), rs)
+        return (*trainer.jitted(), inputs, None)
+    return (*rs.jitted(trainer), rs.pad(inputs), rs)
 
 
-def _restore_target(group: str, init: Any, keys: jax.Array, alphas: jax.Array, rs: Any) -> Any:
+def _restore_target(group: str, init: Any, inputs: RunInputs, rs: Any) -> Any:
     """Shapes (and shardings) to restore a checkpoint into. A checkpoint written sharded carries
     its layout; restored onto one device it must name that device, or orbax would bring back the
     old layout."""
     if rs is not None:
-        return rs.abstract(init, keys, alphas)
-    abstract = jax.eval_shape(init, keys, alphas)
+        return rs.abstract(init, inputs)
+    abstract = jax.eval_shape(init, inputs)
     if sharding.read_record(group) is not None:
         abstract = sharding.on_one_device(abstract)
     return abstract
+
+
+def _restore_states(group: str, init: Any, inputs: RunInputs, rs: Any) -> tuple[int, Any] | None:
+    """(env steps, states) of the group's last checkpoint, or None; leaves an older checkpoint lacks
+    are computed alone from `init(inputs)` (XLA drops the rest of the init, the buffer included)."""
+    def fresh(positions: list[int]) -> list:
+        return jax.jit(lambda r: [jax.tree.leaves(init(r))[i] for i in positions])(inputs)
+
+    return restore_checkpoint(group, _restore_target(group, init, inputs, rs), fresh)
 
 
 def restore_group(group: str) -> tuple[TrainConfig, list[dict], Trainer, int, Any] | None:
@@ -310,7 +334,7 @@ def restore_group(group: str) -> tuple[TrainConfig, list[dict], Trainer, int, An
     cfg, runs = load_group(group)
     trainer = make_trainer(cfg)
     init, _ = trainer.jitted()
-    restored = restore_checkpoint(group, _restore_target(group, init, *run_keys_and_alphas(cfg), None))
+    restored = _restore_states(group, init, run_inputs(cfg), None)
     return None if restored is None else (cfg, runs, trainer, *restored)
 
 
@@ -326,14 +350,14 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
     """
     cfg, runs = load_group(group)
     trainer = make_trainer(cfg)
-    init, chunk, keys, alphas, rs = _setup_states(group, cfg, trainer, runs, devices, resume)
+    init, chunk, inputs, rs = _setup_states(group, cfg, trainer, runs, devices, resume)
     if rs is not None and trainer.human and (rs.padded != rs.runs or jax.process_count() > 1):
         raise ConfigError("TEACHER=human with --devices needs one process and a run count divisible by the devices")
     writer = sharding.is_writer()
     step = 0
     states = None
     if resume:
-        restored = restore_checkpoint(group, _restore_target(group, init, keys, alphas, rs))
+        restored = _restore_states(group, init, inputs, rs)
         if restored is not None:
             step, states = restored
             step //= cfg.num_envs
@@ -343,7 +367,7 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
                 _truncate_jsonl(os.path.join(group, r["name"], "metrics.jsonl"), step * cfg.num_envs)
     sharding.write_record(group, rs)
     if states is None:
-        states = init(keys, alphas)
+        states = init(inputs)
     total = trainer.total_steps
     bar = None
     if progress and writer:
@@ -488,8 +512,8 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         trainer = make_trainer(cfg)
     trained_steps = trainer.total_steps * cfg.num_envs  # what a finished run trained
     if states is None:
-        init, _, keys, run_alphas, rs = _setup_states(group, cfg, trainer, runs, devices, resume=True)
-        restored = restore_checkpoint(group, _restore_target(group, init, keys, run_alphas, rs))
+        init, _, inputs, rs = _setup_states(group, cfg, trainer, runs, devices, resume=True)
+        restored = _restore_states(group, init, inputs, rs)
         if restored is None:
             raise ConfigError(f"no checkpoint in {group}/checkpoints to evaluate")
         trained_steps, states = restored  # a run cut short is evaluated at its last checkpoint
@@ -519,6 +543,7 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
             metrics["per_alpha"] = {f"{a:g}": evaluate.metrics_from_rollouts(p, trainer.env.room) for a, p in parts}
         metrics.update({k: float(v[i]) for k, v in agreement.items()})
         metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], "alpha": r["alpha"],
+                        **({"budget": r["budget"]} if "budget" in r else {}),
                         "steps": int(trained_steps), "configured_steps": cfg.steps})
         metrics["actions"] = "sampled" if sample_actions else "mean"
         evaluate.write_json(os.path.join(run_dir, eval_dir, "metrics.json"), metrics)

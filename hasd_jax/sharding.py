@@ -7,7 +7,7 @@ communication inside the scan (only the small per-chunk metrics are gathered). N
 process per host, the same program on every process (JAX's multi-controller model).
 
 Run count not a multiple of the device count: the run axis is padded with copies of the last run
-(same key, same alpha, so the copies compute exactly what that run computes) and the copies are
+(same key, alpha and budget, so the copies compute exactly what that run computes) and the copies are
 never logged or evaluated. They cost compute, so a grid divisible by the device count is best.
 The checkpoint holds the padded state, so a padded group must be resumed with the same device
 count; `sharding.json` in the group records it.
@@ -114,11 +114,12 @@ class RunSharding:
     def replicated(self) -> NamedSharding:
         return NamedSharding(self.mesh, P())
 
-    def pad(self, keys: jax.Array, alphas: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """Append copies of the last run up to `padded` runs, as arrays laid over the mesh."""
+    def pad(self, runs: Any) -> Any:
+        """Append copies of the last run up to `padded` runs to every leaf of `runs` (a group's
+        `train.RunInputs`), as arrays laid over the mesh."""
         extra = self.padded - self.runs
         rep = lambda x: np.concatenate([x, np.repeat(x[-1:], extra, axis=0)], 0)  # noqa: E731
-        return self._global(rep(np.asarray(keys))), self._global(rep(np.asarray(alphas)))
+        return jax.tree.map(lambda x: self._global(rep(np.asarray(x))), runs)
 
     def _global(self, value: np.ndarray) -> jax.Array:
         """A host value every process holds in full -> one array over the (global) mesh; each
@@ -144,9 +145,9 @@ class RunSharding:
 
         return jax.tree.map(one, tree)
 
-    def abstract(self, init, keys: jax.Array, alphas: jax.Array) -> Any:
-        """Shapes, dtypes and shardings of `init(keys, alphas)` (orbax restores into these)."""
-        shapes = jax.eval_shape(init, keys, alphas)
+    def abstract(self, init, runs: Any) -> Any:
+        """Shapes, dtypes and shardings of `init(runs)` (orbax restores into these)."""
+        shapes = jax.eval_shape(init, runs)
         return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=self.leaf_sharding(s.shape)),
                             shapes)
 
@@ -157,9 +158,9 @@ class RunSharding:
         reuses the buffers in place; chunk metrics come back replicated (small) so every process
         can read every run's line.
         """
-        keys, alphas = self.pad(*_dummy_keys_and_alphas(self.runs))
-        state_sh = self.tree_shardings(jax.eval_shape(trainer.init_runs, keys, alphas))
-        init = jax.jit(trainer.init_runs, in_shardings=(self.runs_sharding, self.runs_sharding), out_shardings=state_sh)
+        runs = self.pad(_dummy_inputs(self.runs))
+        state_sh = self.tree_shardings(jax.eval_shape(trainer.init_runs, runs))
+        init = jax.jit(trainer.init_runs, in_shardings=(self.runs_sharding,), out_shardings=state_sh)
         chunk = jax.jit(trainer.chunk, static_argnums=2, donate_argnums=0,
                         in_shardings=(state_sh, self.replicated), out_shardings=(state_sh, self.replicated))
         return init, chunk
@@ -169,8 +170,12 @@ class RunSharding:
                 "processes": jax.process_count(), "platform": jax.default_backend()}
 
 
-def _dummy_keys_and_alphas(runs: int) -> tuple[jax.Array, jax.Array]:
-    return jax.random.split(jax.random.PRNGKey(0), runs), jnp.zeros((runs,), jnp.float32)
+def _dummy_inputs(runs: int) -> Any:
+    """`train.RunInputs` of `runs` runs for shapes only (the state's shapes never depend on the values)."""
+    from hasd_jax.train import RunInputs
+
+    return RunInputs(key=jax.random.split(jax.random.PRNGKey(0), runs), alpha=jnp.zeros((runs,), jnp.float32),
+                     queries=jnp.ones((runs,), jnp.int32))
 
 
 def make_run_sharding(devices: int | None, runs: int) -> RunSharding | None:

@@ -1,5 +1,5 @@
 """One training loop for every method: env step, buffer write, feedback session, phi update and the
-UTD SAC+TQC updates, all inside one jitted `lax.scan`, vmapped over runs (seeds x alpha).
+UTD SAC+TQC updates, all inside one jitted `lax.scan`, vmapped over runs (alpha x budget x seed).
 
 The global step is carried *outside* the vmap, so the branch predicates that depend on it only
 (episode end, feedback session, learning start) stay real `lax.cond`s under vmap instead of being
@@ -40,6 +40,19 @@ class RunState:
     disc: Any  # diayn.DiscState or None
     run_alpha: jax.Array  # HaSD's fixed alpha for this run
     cdp: Any = None  # cdp.VQState (CDP's goals) or None
+    # int32: this run's queries per feedback session (its budget's). Last, so that every older leaf
+    # keeps its position in the checkpoint (runner.restore_checkpoint fills it in for older ones).
+    run_queries: Any = None
+
+
+@struct.dataclass
+class RunInputs:
+    """What tells the runs of a group apart, one row per run in `run_table` order (`Trainer.init`
+    takes one row; `init_runs` vmaps over them)."""
+
+    key: jax.Array  # PRNG key of the run's seed
+    alpha: jax.Array  # float32: HaSD's fixed alpha
+    queries: jax.Array  # int32: queries per feedback session
 
 
 def resolve_teacher(name: str, env) -> Any:
@@ -102,10 +115,11 @@ class Trainer:
         env_state = jax.vmap(self.env.reset)(jax.random.split(kr, E))
         return z, alpha, env_state
 
-    def init(self, key: jax.Array, run_alpha: jax.Array) -> RunState:
-        """A fresh run (vmap this over keys and alphas for a sweep)."""
+    def init(self, run: RunInputs) -> RunState:
+        """A fresh run (`init_runs` vmaps this over a group's `RunInputs`)."""
         cfg = self.cfg
-        k_ep, k_sac, k_phi, k_rew, key = jax.random.split(key, 5)
+        run_alpha = run.alpha
+        k_ep, k_sac, k_phi, k_rew, key = jax.random.split(run.key, 5)
         z, alpha, env_state = self._draw_episode(k_ep, run_alpha)
         feat_shapes = {k: tuple(np.shape(env_state.info[k])[1:]) for k in self.env.feature_keys}
         buf = replay.init_replay(math.ceil(cfg.buffer_size / self.horizon), self.horizon, self.obs_dim,
@@ -120,7 +134,7 @@ class Trainer:
         zeros = jnp.zeros((cfg.num_envs,))
         return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
                         sac=sac, phi=phi, reward=reward, disc=disc, run_alpha=jnp.asarray(run_alpha, jnp.float32),
-                        cdp=vq)
+                        cdp=vq, run_queries=jnp.asarray(run.queries, jnp.int32))
 
     def episode_pred_returns(self, reward_params, buf: replay.Replay, slots: jax.Array) -> jax.Array:
         """Sum of r_psi over whole stored episodes (SMERL+PbRL's R_hat(tau))."""
@@ -274,13 +288,13 @@ class Trainer:
         if self.method.pred_returns:
             # Only the (C,) predicted returns leave the cond, never the buffer itself.
             def session(r):
-                r = preference.feedback_session(self.rew_m, r, rs.buf, key)
+                r = preference.feedback_session(self.rew_m, r, rs.buf, key, rs.run_queries)
                 return r, self.relabel_pred_returns(rs.replace(reward=r)).buf.pred_return
 
             reward, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.buf.pred_return), rs.reward)
             return rs.replace(reward=reward, buf=rs.buf.replace(pred_return=pred))
-        reward = jax.lax.cond(is_fb, lambda r: preference.feedback_session(self.rew_m, r, rs.buf, key),
-                              lambda r: r, rs.reward)
+        session = lambda r: preference.feedback_session(self.rew_m, r, rs.buf, key, rs.run_queries)  # noqa: E731
+        reward = jax.lax.cond(is_fb, session, lambda r: r, rs.reward)
         return rs.replace(reward=reward)
 
     def _switch(self, rs: RunState, step: jax.Array, key: jax.Array) -> RunState:
@@ -404,17 +418,18 @@ class Trainer:
     def propose(self, states: RunState, key: jax.Array):
         """Every run's query pairs for an outside teacher: (x, feats), batched over runs."""
         keys = jax.random.split(key, jax.tree.leaves(states.run_alpha)[0].shape[0])
-        return jax.vmap(lambda r, b, k: preference.propose_queries(self.rew_m, r, b, k))(states.reward, states.buf, keys)
+        return jax.vmap(lambda r, b, k, q: preference.propose_queries(self.rew_m, r, b, k, q))(
+            states.reward, states.buf, keys, states.run_queries)
 
     def apply(self, states: RunState, x, label, valid, key: jax.Array) -> RunState:
         """Add outside labels (batched over runs) and retrain each run's ensemble."""
         keys = jax.random.split(key, label.shape[0])
-        reward = jax.vmap(lambda r, xi, li, vi, k: preference.apply_labels(self.rew_m, r, xi, li, vi, k))(
-            states.reward, x, label, valid, keys)
+        reward = jax.vmap(lambda r, xi, li, vi, k, q: preference.apply_labels(self.rew_m, r, xi, li, vi, k, q))(
+            states.reward, x, label, valid, keys, states.run_queries)
         return states.replace(reward=reward)
 
-    def init_runs(self, keys: jax.Array, alphas: jax.Array) -> RunState:
-        return jax.vmap(self.init)(keys, alphas)
+    def init_runs(self, runs: RunInputs) -> RunState:
+        return jax.vmap(self.init)(runs)
 
     def jitted(self):
         """(init_runs, chunk) compiled; chunk donates the states so the buffer is updated in place."""
@@ -432,7 +447,7 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
     rew_m = None
     fb = ()
     if method.reward_model:
-        rew_m = preference.make_reward(cfg.feedback, resolve_teacher(cfg.feedback.teacher, env))
+        rew_m = preference.make_reward(cfg.group_feedback, resolve_teacher(cfg.feedback.teacher, env))
         f = cfg.feedback
         # A session runs at the end of the episode in which the env steps reach start + k * frequency
         # (at most one episode late), so it never needs a per-step check.
@@ -467,22 +482,27 @@ def _episode_end(step: int, horizon: int) -> int:
 
 
 def run_table(cfg: TrainConfig) -> list[dict]:
-    """The runs of a group, in vmap order: alpha-major, then seed."""
-    return [{"seed": cfg.seed + s, "alpha": float(a)} for a in cfg.run_alphas for s in range(cfg.seeds)]
+    """The runs of a group, in vmap order: alpha-major, then budget, then seed. A run's `budget` is
+    listed only in a group with a budget axis (`cfg.budgets`), so older groups' tables are unchanged.
+    Runs of one seed share its key, whatever their alpha or budget."""
+    return [{"seed": cfg.seed + s, "alpha": float(a), **({"budget": b} if cfg.budgets else {})}
+            for a in cfg.run_alphas for b in cfg.run_budgets for s in range(cfg.seeds)]
 
 
-def run_keys_and_alphas(cfg: TrainConfig) -> tuple[jax.Array, jax.Array]:
+def run_inputs(cfg: TrainConfig) -> RunInputs:
+    """`Trainer.init_runs`'s input: every run's key, alpha and queries per session, in `run_table` order."""
     table = run_table(cfg)
-    keys = jnp.stack([jax.random.PRNGKey(r["seed"]) for r in table])
-    alphas = jnp.asarray([r["alpha"] for r in table], jnp.float32)
-    return keys, alphas
+    return RunInputs(key=jnp.stack([jax.random.PRNGKey(r["seed"]) for r in table]),
+                     alpha=jnp.asarray([r["alpha"] for r in table], jnp.float32),
+                     queries=jnp.asarray([cfg.session_queries(r.get("budget", cfg.feedback.budget)) for r in table],
+                                         jnp.int32))
 
 
 def train(cfg: TrainConfig, progress: bool = False) -> tuple[Trainer, RunState, list[dict]]:
     """Train a whole run group in memory (no files); returns the trainer, final states, chunk metrics."""
     trainer = make_trainer(cfg)
     init, chunk = trainer.jitted()
-    states = init(*run_keys_and_alphas(cfg))
+    states = init(run_inputs(cfg))
     logs, step = [], 0
     while step < trainer.total_steps:
         n = trainer.next_chunk(step)

@@ -27,10 +27,10 @@ def _train_cmd(out, name, steps=3200):
 
 def _final_states(group):
     cfg, _ = runner.load_group(group)
-    from hasd_jax.train import make_trainer, run_keys_and_alphas
+    from hasd_jax.train import make_trainer, run_inputs
 
     init, _ = make_trainer(cfg).jitted()
-    step, states = runner.restore_checkpoint(group, jax.eval_shape(init, *run_keys_and_alphas(cfg)))
+    step, states = runner.restore_checkpoint(group, jax.eval_shape(init, run_inputs(cfg)))
     return step, states
 
 

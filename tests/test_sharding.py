@@ -60,7 +60,7 @@ def worker(tmp: str) -> dict:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
     from hasd_jax import runner, sharding
     from hasd_jax.config import ConfigError, make_config
-    from hasd_jax.train import make_trainer, run_keys_and_alphas
+    from hasd_jax.train import make_trainer, run_inputs
 
     cfg = make_config("nav2d", "hasd", "quick", **CFG)
     import time
@@ -82,7 +82,7 @@ def worker(tmp: str) -> dict:
     res["record"] = sharding.read_record(g4)
     rs = sharding.make_run_sharding(4, cfg.num_runs)
     init, _ = rs.jitted(make_trainer(cfg))
-    step, restored = runner.restore_checkpoint(g4, rs.abstract(init, *rs.pad(*run_keys_and_alphas(cfg))))
+    step, restored = runner.restore_checkpoint(g4, rs.abstract(init, rs.pad(run_inputs(cfg))))
     res["restored_step"] = step
     res["restored_sharded"] = all(len(x.sharding.device_set) == 4 for x in jax.tree.leaves(restored)
                                   if int(np.prod(x.shape)) > 0)
@@ -123,7 +123,7 @@ def worker(tmp: str) -> dict:
     cfg3 = make_config("nav2d", "hasd", "quick", **{**CFG, "seeds": 3, "alphas": (0.5,)})
     rs3 = sharding.make_run_sharding(4, cfg3.num_runs)
     init3, _ = rs3.jitted(make_trainer(cfg3))
-    p = init3(*rs3.pad(*run_keys_and_alphas(cfg3)))
+    p = init3(rs3.pad(run_inputs(cfg3)))
     kernel = np.asarray(jax.tree.leaves(p.sac.actor)[1])
     res["padded"] = rs3.padded
     res["pad_copies_last_run"] = bool(np.array_equal(kernel[3], kernel[2]) and not np.array_equal(kernel[2], kernel[1]))

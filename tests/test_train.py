@@ -62,10 +62,10 @@ def test_episode_scan_equals_the_per_step_path():
     T = trainer.horizon
     assert trainer.update_start == T and all(s % T == T - 1 for s in trainer.feedback_steps)
     init, chunk = trainer.jitted()
-    keys, alphas = train.run_keys_and_alphas(cfg)
+    inputs = train.run_inputs(cfg)
     n = 4 * T  # crosses the learning start and both feedback sessions (scan steps 149 and 224)
-    a, ma = chunk(init(keys, alphas), 0, n)
-    b, mb1 = chunk(init(keys, alphas), 0, n - 1)
+    a, ma = chunk(init(inputs), 0, n)
+    b, mb1 = chunk(init(inputs), 0, n - 1)
     b, mb2 = chunk(b, n - 1, 1)
     assert int(a.reward.sessions[0]) == 2
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
