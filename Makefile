@@ -7,6 +7,7 @@ METHOD  ?= hasd
 PRESET  ?= quick
 SEEDS   ?= 1
 ALPHAS  ?=
+BUDGETS ?=
 STEPS   ?=
 OUT     ?= runs
 NAME    ?=
@@ -25,7 +26,8 @@ STORED  ?=
 comma := ,
 
 TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS) --out $(OUT) \
-	$(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(STEPS),--steps $(STEPS)) $(if $(NAME),--name $(NAME)) \
+	$(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(BUDGETS),--budgets $(BUDGETS)) $(if $(STEPS),--steps $(STEPS)) \
+	$(if $(NAME),--name $(NAME)) \
 	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES))
 
 .PHONY: install install-test browser train eval test bench bench-sharding bench-rooms experiment label reward-model clean
@@ -43,7 +45,7 @@ install-test: $(BIN)/python browser  ## + test dependencies
 browser:  ## Debian's chromium for the labeling page's browser test (Playwright drives it; nothing is downloaded)
 	@command -v chromium >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
-train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=0.2 STEPS= OUT=runs DEVICES= (-1: all GPUs)
+train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=0.2 BUDGETS= STEPS= OUT=runs DEVICES= (-1: all GPUs)
 	$(BIN)/python -m hasd_jax train $(TRAIN_ARGS)
 
 eval: install  ## make eval RUN=runs/nav2d/hasd/<name>

@@ -19,7 +19,7 @@ from hasd_jax.config import ConfigError, make_config
 
 @dataclasses.dataclass
 class Train:
-    """Train a group of runs (seeds x alphas, vmapped in one process), then evaluate them."""
+    """Train a group of runs (alphas x budgets x seeds, vmapped in one process), then evaluate them."""
 
     env: str = "nav2d"
     method: str = "hasd"
@@ -27,6 +27,7 @@ class Train:
     seeds: int = 1
     seed: int = 0
     alphas: Optional[str] = None  # comma-separated, e.g. "0,0.1,0.2,0.5,1" (HaSD: one run each)
+    budgets: Optional[str] = None  # comma-separated total feedback budgets, e.g. "40,160,640" (one run each)
     steps: Optional[int] = None
     num_envs: Optional[int] = None
     teacher: Optional[str] = None
@@ -66,13 +67,15 @@ class Bench:
     set: tuple[str, ...] = ()  # config overrides for every row: unroll_substeps=True ...
 
 
-def parse_floats(text: str | None, what: str) -> tuple[float, ...] | None:
+def parse_floats(text: str | None, what: str, kind: type = float) -> tuple | None:
+    """'0,0.2' -> (0.0, 0.2); None or '' -> None; `kind=int` for integers."""
     if text is None or text == "":
         return None
     try:
-        return tuple(float(x) for x in str(text).replace(" ", ",").split(",") if x != "")
+        return tuple(kind(x) for x in str(text).replace(" ", ",").split(",") if x != "")
     except ValueError:
-        raise ConfigError(f"{what} must be comma-separated numbers, got {text!r}") from None
+        noun = "integers" if kind is int else "numbers"
+        raise ConfigError(f"{what} must be comma-separated {noun}, got {text!r}") from None
 
 
 def parse_overrides(items: tuple[str, ...]) -> dict:
@@ -99,12 +102,13 @@ def cmd_train(a: Train) -> int:
         group = a.resume
     else:
         overrides = parse_overrides(a.set)
-        for key in ("seeds", "seed", "steps", "num_envs", "alphas"):  # these have their own flags
+        for key in ("seeds", "seed", "steps", "num_envs", "alphas", "budgets"):  # these have their own flags
             if key in overrides:
                 raise ConfigError(f"{key} has its own flag: pass --{key.replace('_', '-')}, not --set {key}=...")
-        alphas = parse_floats(a.alphas, "alphas")
-        if alphas is not None:
-            overrides["alphas"] = alphas
+        for key, kind in (("alphas", float), ("budgets", int)):
+            values = parse_floats(getattr(a, key), key, kind)
+            if values is not None:
+                overrides[key] = values
         if a.teacher:
             overrides["feedback.teacher"] = a.teacher
         cfg = make_config(a.env, a.method, a.preset, seeds=a.seeds, seed=a.seed, steps=a.steps,
