@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from hasd_jax import evaluate, plots, runner
-from hasd_jax.config import ConfigError, make_config
+from hasd_jax.config import SELECTIONS, ConfigError, make_config
 from hasd_jax.methods import get_method
 
 SMOKE = {"sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden": (32, 32), "sac.batch_size": 64,
@@ -51,10 +51,10 @@ def scale_config(scale: str, env: str, method: str, seeds: int, steps: int | Non
     return make_config(env, method, scale, seeds=seeds, **({"steps": steps} if steps else {}), **overrides)
 
 
-def _budget_overrides(scale: str, budget: int) -> dict:
-    """A total budget spread over the preset's sessions (at least one query per session)."""
-    sessions = {"smoke": 4, "quick": 6}.get(scale, 10)
-    return {"feedback.queries": max(1, budget // sessions)}
+def budget_tag(method: str, selection: str, budgets: tuple[int, ...]) -> str:
+    """The group of one method and selection rule with these budgets on its run axis, e.g.
+    hasd_uniform_b40-160: the budgets are in the name, so grids of other budgets never share a directory."""
+    return f"{method}_{selection}_b" + "-".join(map(str, budgets))
 
 
 DONE = "experiment_done.json"
@@ -131,11 +131,12 @@ def stored_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
 
 
 def _rows(res: dict[str, dict], tag: str, cfg, group: str) -> list[dict]:
-    """One CSV row per (run, evaluated alpha) of `runner.evaluate_group`'s result."""
+    """One CSV row per (run, evaluated alpha) of `runner.evaluate_group`'s result (with the run's
+    `budget` in a group with a budget axis)."""
     rows = []
     for name, m in res.items():
         base = {"tag": tag, "run": name, "method": cfg.method, "env": cfg.env, "seed": m["seed"], "steps": cfg.steps,
-                **{k: m[k] for k in REWARD_MODEL_KEYS if k in m}}  # one reward model per run, for every alpha
+                **{k: m[k] for k in REWARD_MODEL_KEYS + ("budget",) if k in m}}  # one reward model per run
         if "per_alpha" in m:
             for a, pm in m["per_alpha"].items():
                 rows.append({**base, "alpha": float(a), **_scalars(pm), "group": group})
@@ -281,21 +282,25 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps
         hv = pareto_figure(os.path.join(results, "figure.png"), rows, title="Nav2D Pareto front")
         rows.append({"tag": "all", "hypervolume": hv})
     elif name in ("nav2d_budget", "nav2d_query_selection"):
-        grid = BUDGETS if name == "nav2d_budget" else SELECTION_BUDGETS
-        budgets = budgets or (SMOKE_BUDGETS if scale == "smoke" else grid)
+        # One vmapped group per (method, selection rule) with every budget on its run axis. The
+        # uniform HaSD group is nav2d_budget's in both experiments (its grid holds the selection
+        # grid), so it is trained once; nav2d_query_selection keeps its rows at its own budgets.
+        budget_grid = budgets or (SMOKE_BUDGETS if scale == "smoke" else BUDGETS)
         if name == "nav2d_budget":
-            settings = [(m, b, "uniform") for m in ("hasd", "smerl_pbrl", "ahasd") for b in budgets]
+            settings = [(m, "uniform", budget_grid, budget_grid) for m in ("hasd", "smerl_pbrl", "ahasd")]
         else:
-            settings = [("hasd", b, s) for s in ("uniform", "disagreement", "entropy") for b in budgets]
+            kept = budgets or (SMOKE_BUDGETS if scale == "smoke" else SELECTION_BUDGETS)
+            settings = [("hasd", s, budget_grid if s == "uniform" else kept, kept) for s in SELECTIONS]
         hv_rows = []
-        for m, b, sel in settings:
-            cfg = cfg_for("nav2d", m, **{**_budget_overrides(scale, b), "feedback.selection": sel})
-            got = group_rows(f"{m}_{sel}_b{b}", cfg)
+        for m, sel, trained, kept in settings:
+            cfg = cfg_for("nav2d", m, budgets=tuple(trained), **{"feedback.selection": sel})
+            got = [r for r in group_rows(budget_tag(m, sel, trained), cfg) if r["budget"] in kept]
             for r in got:
+                b = r.pop("budget")  # re-added last, after the run's metrics
                 r.update(budget=b, selection=sel, label=f"{m} {sel} {b}")
             rows += got
-            for seed in sorted({r["seed"] for r in got}):
-                pts = [(r["alignment_norm"], r["coverage_norm"]) for r in got if r["seed"] == seed]
+            for b, seed in sorted({(r["budget"], r["seed"]) for r in got}):
+                pts = [(r["alignment_norm"], r["coverage_norm"]) for r in got if (r["budget"], r["seed"]) == (b, seed)]
                 hv_rows.append({"method": m, "selection": sel, "budget": b, "seed": seed,
                                 "hypervolume": evaluate.hypervolume_2d(pts)})
         pareto_figure(os.path.join(results, "figure.png"), rows, title=name)

@@ -486,11 +486,14 @@ def _reward_view(reward: Any) -> Any:
 def _reward_agreement(trainer: Trainer, states: Any, runs: int) -> dict[str, np.ndarray]:
     """Per run: how r_psi ranks fresh buffer segments against the env's ground truth
     (`preference.pair_agreement`); {} for methods without a reward model or across hosts (the
-    buffers are not all on this one); NaN for a run cut before its first session."""
+    buffers are not all on this one); NaN for a run cut before its first session. A state padded for
+    a device mesh (more rows than `runs`) gets the last run's key in its copies."""
     if not trainer.method.reward_model or jax.process_count() > 1:
         return {}
     fn = jax.jit(jax.vmap(lambda p, b, k: preference.pair_agreement(trainer.rew_m, p, b, k, trainer.gt_teacher)))
-    out = fn(states.reward.params, states.buf, jax.random.split(jax.random.PRNGKey(30_000), runs))
+    keys = jax.random.split(jax.random.PRNGKey(30_000), runs)
+    keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], states.run_alpha.shape[0] - runs, axis=0)])
+    out = fn(states.reward.params, states.buf, keys)
     sessions = np.asarray(sharding.to_host(states.reward.sessions))
     return {k: np.where(sessions > 0, np.asarray(sharding.to_host(v)), np.nan) for k, v in out.items()}
 

@@ -63,14 +63,18 @@ def test_stored_evaluations_rebuild_an_experiment_without_checkpoints(tmp_path, 
 
 
 def _fake_training(monkeypatch, record) -> list:
-    """Replace nav2d.train_eval by one fixed row per group; returns the list of record(tag, cfg) per call."""
+    """Replace nav2d.train_eval by one fixed row per run of the group (with its budget where the group
+    has a budget axis); returns the list of record(tag, cfg) per call."""
+    from hasd_jax.train import run_table
+
     calls = []
 
     def fake(out, tag, cfg, alphas=None):
         calls.append(record(tag, cfg))
-        return [{"tag": tag, "run": "s0", "method": cfg.method, "env": cfg.env, "seed": 0, "steps": cfg.steps,
+        return [{"tag": tag, "run": "s0", "method": cfg.method, "env": cfg.env, "seed": r["seed"], "steps": cfg.steps,
+                 **({"budget": r["budget"]} if "budget" in r else {}),
                  "alpha": 0.2, "coverage": 10, "coverage_norm": 0.5, "alignment": 0.0, "alignment_norm": 0.5,
-                 "hazard_rate": 0.0, "skills_in_hazard": 0.0, "group": out}]
+                 "hazard_rate": 0.0, "skills_in_hazard": 0.0, "group": out} for r in run_table(cfg)]
 
     monkeypatch.setattr(nav2d, "train_eval", fake)
     return calls
@@ -90,16 +94,40 @@ def test_unknown_experiment_is_rejected():
 
 
 def test_budgets_option_replaces_the_grid_and_names_the_results(monkeypatch, tmp_path):
-    """--budgets runs only those budgets (queries per session = budget / sessions) into
-    results/<name>/<scale>_b<...>; training is faked here, the real grid runs in test_experiments_grid_budget."""
-    calls = _fake_training(monkeypatch, lambda tag, cfg: (tag, cfg.feedback.queries))
+    """--budgets runs only those budgets, all on the run axis of one group per method (queries per
+    session = budget / sessions; the modules sized for the largest), into results/<name>/<scale>_b<...>;
+    training is faked here, the real grid runs in test_experiments_grid_budget."""
+    from hasd_jax.train import run_inputs
+
+    calls = _fake_training(monkeypatch, lambda tag, cfg: (tag, cfg.budgets, cfg.group_feedback.queries,
+                                                          run_inputs(cfg).queries.tolist()))
     monkeypatch.chdir(tmp_path)
     assert nav2d.main(["nav2d_budget", "--scale", "quick", "--budgets", "60,600", "--runs", "runs"]) == 0
-    assert calls == [(f"{m}_uniform_b{b}", b // 6) for m in ("hasd", "smerl_pbrl", "ahasd") for b in (60, 600)]
+    seeds = 2  # the quick scale's; runs are budget-major, then seed
+    assert calls == [(f"{m}_uniform_b60-600", (60, 600), 100, [10] * seeds + [100] * seeds)
+                     for m in ("hasd", "smerl_pbrl", "ahasd")]
     out = tmp_path / "results" / "nav2d_budget" / "quick_b60-600"
     assert {r["budget"] for r in csv.DictReader(open(out / "hypervolume.csv"))} == {"60", "600"}
     assert "--budgets 60,600" in open(out / "command.txt").read()
     assert (out / "hypervolume.png").is_file() and (out / "figure.png").is_file()
+
+
+def test_query_selection_trains_one_group_per_rule(monkeypatch, tmp_path):
+    """nav2d_query_selection trains one group per selection rule; the uniform one is nav2d_budget's
+    (the whole budget grid, so both experiments share it), and only the selection budgets are kept."""
+    calls = _fake_training(monkeypatch, lambda tag, cfg: (tag, cfg.budgets, cfg.feedback.selection))
+    monkeypatch.chdir(tmp_path)
+    assert nav2d.main(["nav2d_query_selection", "--scale", "quick", "--runs", "runs"]) == 0
+    assert calls == [(nav2d.budget_tag("hasd", "uniform", nav2d.BUDGETS), nav2d.BUDGETS, "uniform")] + [
+        (nav2d.budget_tag("hasd", s, nav2d.SELECTION_BUDGETS), nav2d.SELECTION_BUDGETS, s)
+        for s in ("disagreement", "entropy")]
+    out = tmp_path / "results" / "nav2d_query_selection" / "quick"
+    hv = list(csv.DictReader(open(out / "hypervolume.csv")))
+    assert list(hv[0]) == ["method", "selection", "budget", "seed", "hypervolume"]
+    assert {(r["selection"], int(r["budget"]), int(r["seed"])) for r in hv} == {
+        (s, b, seed) for s in ("uniform", "disagreement", "entropy") for b in nav2d.SELECTION_BUDGETS for seed in (0, 1)}
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert list(rows[0])[-3:] == ["budget", "selection", "label"] and rows[0]["label"] == "hasd uniform 40"
 
 
 @pytest.mark.parametrize("argv", [["nav2d_alpha", "--budgets", "40"], ["nav2d_budget", "--budgets", "40,x"],
