@@ -118,9 +118,8 @@ class Trainer:
     def init(self, run: RunInputs) -> RunState:
         """A fresh run (`init_runs` vmaps this over a group's `RunInputs`)."""
         cfg = self.cfg
-        run_alpha = run.alpha
         k_ep, k_sac, k_phi, k_rew, key = jax.random.split(run.key, 5)
-        z, alpha, env_state = self._draw_episode(k_ep, run_alpha)
+        z, alpha, env_state = self._draw_episode(k_ep, run.alpha)
         feat_shapes = {k: tuple(np.shape(env_state.info[k])[1:]) for k in self.env.feature_keys}
         buf = replay.init_replay(math.ceil(cfg.buffer_size / self.horizon), self.horizon, self.obs_dim,
                                  self.act_dim, cfg.skill.z_dim, feat_shapes, cfg.num_envs)
@@ -133,7 +132,7 @@ class Trainer:
         vq = cdp.init_vq(self.vq_m, jax.random.fold_in(k_phi, 2)) if self.method.goals else None
         zeros = jnp.zeros((cfg.num_envs,))
         return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
-                        sac=sac, phi=phi, reward=reward, disc=disc, run_alpha=jnp.asarray(run_alpha, jnp.float32),
+                        sac=sac, phi=phi, reward=reward, disc=disc, run_alpha=jnp.asarray(run.alpha, jnp.float32),
                         cdp=vq, run_queries=jnp.asarray(run.queries, jnp.int32))
 
     def episode_pred_returns(self, reward_params, buf: replay.Replay, slots: jax.Array) -> jax.Array:
