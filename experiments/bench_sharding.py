@@ -21,7 +21,7 @@ import time
 import jax
 
 from hasd_jax import sharding
-from hasd_jax.cli import parse_floats, parse_overrides
+from hasd_jax.cli import parse_numbers, parse_overrides
 from hasd_jax.config import make_config
 from hasd_jax.train import make_trainer, run_inputs
 
@@ -112,5 +112,5 @@ if __name__ == "__main__":
     p.add_argument("--out", default=None)
     a = p.parse_args()
     sharding.maybe_initialize_distributed()
-    main(a.preset, a.seeds, parse_floats(a.alphas, "alphas"), a.steps, a.devices, not a.no_baseline, a.out,
+    main(a.preset, a.seeds, parse_numbers(a.alphas, "alphas"), a.steps, a.devices, not a.no_baseline, a.out,
          parse_overrides(tuple(a.set)))

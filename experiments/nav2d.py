@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from hasd_jax import evaluate, plots, runner
+from hasd_jax.cli import parse_numbers
 from hasd_jax.config import SELECTIONS, ConfigError, make_config
 from hasd_jax.methods import get_method
 
@@ -383,8 +384,10 @@ def main(argv: list[str] | None = None) -> int:
         if a.name not in ("nav2d_budget", "nav2d_query_selection"):
             p.error("--budgets applies to nav2d_budget and nav2d_query_selection")
         try:
-            budgets = tuple(int(b) for b in a.budgets.split(","))
-        except ValueError:
+            budgets = parse_numbers(a.budgets, "--budgets", int)
+        except ConfigError as e:
+            p.error(str(e))
+        if not budgets:
             p.error(f"--budgets must be comma-separated integers, got {a.budgets!r}")
         if min(budgets) <= 0:
             p.error("--budgets must be positive")

@@ -67,7 +67,7 @@ class Bench:
     set: tuple[str, ...] = ()  # config overrides for every row: unroll_substeps=True ...
 
 
-def parse_floats(text: str | None, what: str, kind: type = float) -> tuple | None:
+def parse_numbers(text: str | None, what: str, kind: type = float) -> tuple | None:
     """'0,0.2' -> (0.0, 0.2); None or '' -> None; `kind=int` for integers."""
     if text is None or text == "":
         return None
@@ -106,7 +106,7 @@ def cmd_train(a: Train) -> int:
             if key in overrides:
                 raise ConfigError(f"{key} has its own flag: pass --{key.replace('_', '-')}, not --set {key}=...")
         for key, kind in (("alphas", float), ("budgets", int)):
-            values = parse_floats(getattr(a, key), key, kind)
+            values = parse_numbers(getattr(a, key), key, kind)
             if values is not None:
                 overrides[key] = values
         if a.teacher:
@@ -128,7 +128,7 @@ def cmd_train(a: Train) -> int:
 def cmd_eval(a: Eval) -> int:
     from hasd_jax import runner
 
-    results = runner.evaluate_group(a.run, alphas=parse_floats(a.alphas, "alphas"), devices=a.devices,
+    results = runner.evaluate_group(a.run, alphas=parse_numbers(a.alphas, "alphas"), devices=a.devices,
                                     sample_actions=a.sample_actions)
     for name, m in results.items():
         print(json.dumps({"run": name, **{k: m[k] for k in ("coverage", "coverage_norm", "alignment",

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hasd_jax import runner
-from hasd_jax.cli import parse_floats, parse_overrides
+from hasd_jax.cli import parse_numbers, parse_overrides
 from hasd_jax.config import ConfigError, make_config
 
 TINY = ["--set", "sac.hidden=(16,16)", "skill.phi_hidden=(16,16)", "feedback.hidden=(16,16)", "sac.batch_size=32",
@@ -166,10 +166,10 @@ def test_bad_config_table(tmp_path, overrides, message):
 
 def test_cli_parsers_reject_garbage():
     with pytest.raises(ConfigError):
-        parse_floats("0.1,x", "alphas")
+        parse_numbers("0.1,x", "alphas")
     with pytest.raises(ConfigError):
         parse_overrides(("sac.utd",))
-    assert parse_floats("0, 0.5,1", "alphas") == (0.0, 0.5, 1.0)
+    assert parse_numbers("0, 0.5,1", "alphas") == (0.0, 0.5, 1.0)
     assert parse_overrides(("sac.hidden=(8,8)", "feedback.teacher=nav2d")) == {"sac.hidden": (8, 8),
                                                                                "feedback.teacher": "nav2d"}
 
