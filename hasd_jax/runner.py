@@ -549,7 +549,8 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
                         **({"budget": r["budget"]} if "budget" in r else {}),
                         "steps": int(trained_steps), "configured_steps": cfg.steps})
         metrics["actions"] = "sampled" if sample_actions else "mean"
-        evaluate.write_json(os.path.join(run_dir, eval_dir, "metrics.json"), metrics)
+        metrics_path = os.path.join(run_dir, eval_dir, "metrics.json")
+        evaluate.write_json(metrics_path, _keep_earlier_alphas(metrics_path, metrics, cfg.eval_skills))
         # HaSD runs differ only by alpha, so the title names it (as the run name does)
         run_alpha = r["alpha"] if cfg.method == "hasd" else None
         shown = [a if a is not None else run_alpha for a, _ in parts]
@@ -561,6 +562,29 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         plots.curves_figure(os.path.join(run_dir, "plots", "curves.png"), logs)
         results[r["name"]] = metrics
     return results
+
+
+def _keep_earlier_alphas(path: str, metrics: dict, skills: int) -> dict:
+    """`metrics` with the per-alpha entries of the evaluation already at `path` that this one did not
+    redo, where both evaluated the same checkpoint the same way (steps, skills, action mode).
+
+    The experiments evaluate one group at several alpha sets (nav2d_alpha, then the generalisation
+    grid); without this each overwrote the last one's table, so a group's stored evaluation held
+    only the set evaluated last. The rollouts and the top-level metrics stay this evaluation's own.
+    """
+    if "per_alpha" not in metrics:
+        return metrics
+    metrics = {**metrics, "eval_skills": skills}
+    try:
+        with open(path) as f:
+            old = json.load(f)
+    except (OSError, ValueError):
+        return metrics  # none yet, or unreadable: nothing to keep
+    same = all(old.get(k) == metrics.get(k) for k in ("steps", "configured_steps", "actions", "seed"))
+    if not same or old.get("eval_skills", skills) != skills or not isinstance(old.get("per_alpha"), dict):
+        return metrics  # another checkpoint or another kind of evaluation: stale, dropped
+    kept = {a: m for a, m in old["per_alpha"].items() if a not in metrics["per_alpha"]}
+    return {**metrics, "per_alpha": {**kept, **metrics["per_alpha"]}}
 
 
 def read_metrics(path: str) -> list[dict]:

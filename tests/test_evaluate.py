@@ -1,4 +1,6 @@
 """Coverage bins, alignment normalisation, Pareto front and hypervolume."""
+import os
+
 import numpy as np
 import pytest
 
@@ -93,3 +95,34 @@ def test_cpu_rollout_chunks_equal_one_batch(monkeypatch):
     whole = roll()
     for k in ("agent_xy", "gt_reward", "cost"):
         np.testing.assert_allclose(chunked[k], whole[k], rtol=1e-5, atol=1e-6)
+
+
+def test_evaluating_other_alphas_keeps_the_earlier_ones(tmp_path):
+    """A group evaluated at one alpha set and then at another keeps both tables in eval/metrics.json
+    (nav2d_alpha then the generalisation grid read one file), unless the checkpoint changed."""
+    import json
+
+    import jax
+
+    from hasd_jax import runner, train
+    from hasd_jax.config import make_config
+
+    cfg = make_config("nav2d", "ahasd", "quick", steps=800, num_envs=4, chunk=400, buffer_size=4_000, eval_skills=8,
+                      **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16),
+                         "feedback.start": 200, "feedback.frequency": 200, "feedback.sessions": 2})
+    group = runner.create_group(cfg, str(tmp_path), "alphas")
+    trainer = train.make_trainer(cfg)
+    states = jax.jit(trainer.init_runs)(train.run_inputs(cfg))
+    path = os.path.join(group, runner.load_group(group)[1][0]["name"], "eval", "metrics.json")
+    read = lambda: json.load(open(path))  # noqa: E731
+    first = runner.evaluate_group(group, trainer, states, alphas=(0.0, 1.0))
+    assert set(read()["per_alpha"]) == {"0", "1"}
+    runner.evaluate_group(group, trainer, states, alphas=(0.5, 1.0))
+    stored = read()
+    assert set(stored["per_alpha"]) == {"0", "0.5", "1"}
+    assert stored["per_alpha"]["0"] == next(iter(first.values()))["per_alpha"]["0"]
+    stored["steps"] += 1  # as if the group had trained on: the old table is stale
+    with open(path, "w") as f:
+        json.dump(stored, f)
+    runner.evaluate_group(group, trainer, states, alphas=(0.5,))
+    assert set(read()["per_alpha"]) == {"0.5"}
