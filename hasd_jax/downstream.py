@@ -183,10 +183,18 @@ class SkillSet:
 
 
 def skills_from_states(trainer, states, name: str | None = None, alpha: float = 0.2) -> SkillSet:
-    """The actors of a trained group (`runner.train_group`'s trainer and states)."""
+    """The actors of a trained group (`runner.train_group`'s trainer and states).
+
+    A skill set is one run per seed, so a group with several alphas or budgets per seed (a sweep) is a
+    ConfigError: its runs would be averaged as if they were seeds of one method.
+    """
     cfg = trainer.cfg
     from hasd_jax.train import run_table
 
+    if len(cfg.run_alphas) > 1 or len(cfg.run_budgets) > 1:
+        raise ConfigError(f"{cfg.method} group has {len(cfg.run_alphas)} alphas x {len(cfg.run_budgets)} budgets per "
+                          "seed; the downstream task takes one skill set per seed (train a group with one alpha and "
+                          "one budget)")
     return SkillSet(name=name or cfg.method, env=cfg.env, actor=trainer.sac_m.actor, params=states.sac.actor,
                     z_dim=cfg.skill.z_dim, alpha_input=bool(trainer.method.alpha_input), alpha=float(alpha),
                     seeds=tuple(int(r["seed"]) for r in run_table(cfg)), steps=int(cfg.steps))

@@ -331,3 +331,14 @@ def test_random_start_reward_set_needs_tag(tmp_path, capsys):
     assert e.value.code == 2 and "--set needs --tag" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         rsr.main(["--set", "feedback.queries=256", "--tag", "../x", "--results", str(tmp_path / "r")])
+
+
+@pytest.mark.parametrize("sweep", [dict(alphas=(0.0, 0.2)), dict(budgets=(40, 80))])
+def test_a_sweep_group_is_not_taken_as_one_skill_set(sweep):
+    """A group with several alphas or budgets per seed would be averaged as if its runs were seeds."""
+    from hasd_jax import train
+    from hasd_jax.config import make_config
+
+    trainer = train.make_trainer(make_config("nav2d_random_start", "hasd", "quick", seeds=2, **sweep))
+    with pytest.raises(ConfigError, match="one skill set per seed"):
+        ds.skills_from_states(trainer, None)
