@@ -566,7 +566,8 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
 
 def _keep_earlier_alphas(path: str, metrics: dict, skills: int) -> dict:
     """`metrics` with the per-alpha entries of the evaluation already at `path` that this one did not
-    redo, where both evaluated the same checkpoint the same way (steps, skills, action mode).
+    redo, where both evaluated the same checkpoint the same way (seed, steps trained and configured,
+    `eval_skills`, action mode).
 
     The experiments evaluate one group at several alpha sets (nav2d_alpha, then the generalisation
     grid); without this each overwrote the last one's table, so a group's stored evaluation held
