@@ -115,7 +115,8 @@ def recent_slots(buf: Replay, j: jax.Array) -> jax.Array:
 
 
 def sample_transitions(buf: Replay, key: jax.Array, shape: tuple) -> Dict[str, jax.Array]:
-    """Uniform transitions from completed episodes: obs, next_obs, action, z, alpha."""
+    """Uniform transitions from completed episodes: obs, next_obs, action, z, alpha, their returns and
+    features, and where they lie (`slot`, `t`) for arrays kept beside the buffer."""
     k1, k2 = jax.random.split(key)
     n = jnp.maximum(num_complete(buf), 1)
     j = jax.random.randint(k1, shape, 0, n)
@@ -130,6 +131,8 @@ def sample_transitions(buf: Replay, key: jax.Array, shape: tuple) -> Dict[str, j
         "ep_return": buf.ep_return[ep],
         "pred_return": buf.pred_return[ep],
         "feats": {k: v[ep, t] for k, v in buf.feats.items()},
+        "slot": ep,
+        "t": t,
     }
 
 

@@ -318,13 +318,22 @@ def _restore_target(group: str, init: Any, inputs: RunInputs, rs: Any) -> Any:
     return abstract
 
 
-def _restore_states(group: str, init: Any, inputs: RunInputs, rs: Any) -> tuple[int, Any] | None:
+def _restore_states(group: str, trainer: Trainer, init: Any, inputs: RunInputs, rs: Any
+                    ) -> tuple[int, Any] | None:
     """(env steps, states) of the group's last checkpoint, or None; leaves an older checkpoint lacks
-    are computed alone from `init(inputs)` (XLA drops the rest of the init, the buffer included)."""
+    are computed alone from `init(inputs)` (XLA drops the rest of the init, the buffer included),
+    but for the stored r_psi (`RunState.pref`), which is relabelled from the restored reward model."""
+    missing = []
+
     def fresh(positions: list[int]) -> list:
+        missing.extend(positions)
         return jax.jit(lambda r: [jax.tree.leaves(init(r))[i] for i in positions])(inputs)
 
-    return restore_checkpoint(group, _restore_target(group, init, inputs, rs), fresh)
+    restored = restore_checkpoint(group, _restore_target(group, init, inputs, rs), fresh)
+    if restored is None or not missing:
+        return restored
+    step, states = restored
+    return step, jax.jit(jax.vmap(trainer.relabelled))(states)
 
 
 def restore_group(group: str) -> tuple[TrainConfig, list[dict], Trainer, int, Any] | None:
@@ -334,7 +343,7 @@ def restore_group(group: str) -> tuple[TrainConfig, list[dict], Trainer, int, An
     cfg, runs = load_group(group)
     trainer = make_trainer(cfg)
     init, _ = trainer.jitted()
-    restored = _restore_states(group, init, run_inputs(cfg), None)
+    restored = _restore_states(group, trainer, init, run_inputs(cfg), None)
     return None if restored is None else (cfg, runs, trainer, *restored)
 
 
@@ -357,7 +366,7 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
     step = 0
     states = None
     if resume:
-        restored = _restore_states(group, init, inputs, rs)
+        restored = _restore_states(group, trainer, init, inputs, rs)
         if restored is not None:
             step, states = restored
             step //= cfg.num_envs
@@ -516,7 +525,7 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
     trained_steps = trainer.total_steps * cfg.num_envs  # what a finished run trained
     if states is None:
         init, _, inputs, rs = _setup_states(group, cfg, trainer, runs, devices, resume=True)
-        restored = _restore_states(group, init, inputs, rs)
+        restored = _restore_states(group, trainer, init, inputs, rs)
         if restored is None:
             raise ConfigError(f"no checkpoint in {group}/checkpoints to evaluate")
         trained_steps, states = restored  # a run cut short is evaluated at its last checkpoint

@@ -43,6 +43,13 @@ class RunState:
     # int32: this run's queries per feedback session (its budget's). Last, so that every older leaf
     # keeps its position in the checkpoint (runner.restore_checkpoint fills it in for older ones).
     run_queries: Any = None
+    # (C, T) r_psi(s_t, a_t) of every stored transition under the current reward model (reward-model
+    # methods; None otherwise): written as each step is stored and rewritten for the whole buffer
+    # after each session, as PEBBLE relabels its buffer. r_psi changes only at sessions, so this
+    # gives the updates the same reward as evaluating the ensemble on every sampled batch, which at
+    # the paper preset costs about 30 % of the TQC updates' own work. Kept beside the buffer, not in
+    # it, and last, for the same reason as run_queries.
+    pref: Any = None
 
 
 @struct.dataclass
@@ -131,21 +138,28 @@ class Trainer:
         disc = diayn.init_disc(self.phi_m, jax.random.fold_in(k_phi, 1)) if self.uses_disc else None
         vq = cdp.init_vq(self.vq_m, jax.random.fold_in(k_phi, 2)) if self.method.goals else None
         zeros = jnp.zeros((cfg.num_envs,))
+        pref = jnp.zeros(buf.action.shape[:2], jnp.float32) if self.method.reward_model else None
         return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
                         sac=sac, phi=phi, reward=reward, disc=disc, run_alpha=jnp.asarray(run.alpha, jnp.float32),
-                        cdp=vq, run_queries=jnp.asarray(run.queries, jnp.int32))
+                        cdp=vq, run_queries=jnp.asarray(run.queries, jnp.int32), pref=pref)
 
-    def episode_pred_returns(self, reward_params, buf: replay.Replay, slots: jax.Array) -> jax.Array:
-        """Sum of r_psi over whole stored episodes (SMERL+PbRL's R_hat(tau))."""
-        x = jnp.concatenate([buf.obs[slots, :-1], buf.action[slots]], -1)
-        return jnp.sum(preference.predict(self.rew_m, reward_params, x), -1)
+    def relabel(self, reward_params, buf: replay.Replay) -> jax.Array:
+        """(C, T) r_psi of every stored transition, 256 episodes at a time."""
+        def episode(slot):
+            return preference.predict(self.rew_m, reward_params,
+                                      jnp.concatenate([buf.obs[slot, :-1], buf.action[slot]], -1))
 
-    def relabel_pred_returns(self, rs: RunState) -> RunState:
-        """After a session r_psi changed: recompute every stored episode's predicted return."""
-        slots = jnp.arange(rs.buf.capacity).reshape(-1, 1)
-        pred = jax.lax.map(lambda sl: self.episode_pred_returns(rs.reward.params, rs.buf, sl), slots,
-                           batch_size=256).reshape(-1)
-        return rs.replace(buf=rs.buf.replace(pred_return=pred))
+        return jax.lax.map(episode, jnp.arange(buf.capacity), batch_size=256)
+
+    def relabelled(self, rs: RunState) -> RunState:
+        """`rs` with `pref` (and SMERL+PbRL's episode returns under r_psi) recomputed from its reward
+        model, after that model changed outside a session (outside labels, an older checkpoint)."""
+        if not self.method.reward_model:
+            return rs
+        pref = self.relabel(rs.reward.params, rs.buf)
+        if self.method.pred_returns:
+            rs = rs.replace(buf=rs.buf.replace(pred_return=jnp.sum(pref, -1)))
+        return rs.replace(pref=pref)
 
     # -------------------------------------------------------------------------------------
     def reward_parts(self, rs: RunState, batch: dict) -> dict:
@@ -157,8 +171,7 @@ class Trainer:
             parts["dsd"] = lsd.skill_reward(self.phi_m, rs.phi.params, flat(batch["obs"]), flat(batch["next_obs"]),
                                             flat(batch["z"])).reshape(shape)
         if self.method.reward_model:
-            x = jnp.concatenate([batch["obs"], batch["action"]], -1)
-            parts["pref"] = preference.predict(self.rew_m, rs.reward.params, x)
+            parts["pref"] = rs.pref[batch["slot"], batch["t"]]
         if self.uses_disc:
             parts["diayn"] = diayn.diayn_reward(self.phi_m, rs.disc.params, flat(batch["next_obs"]),
                                                 flat(batch["z"])).reshape(shape)
@@ -246,9 +259,13 @@ class Trainer:
         action = jnp.where(step < self.random_until, a_rand, a_pol)
         env_state = jax.vmap(self.env.step)(rs.env, action)
         feats = {k: env_state.info[k] for k in self.env.feature_keys}
+        pref = rs.pref
+        if self.method.reward_model:
+            r_psi = preference.predict(self.rew_m, rs.reward.params, jnp.concatenate([rs.env.obs, action], -1))
+            pref = pref.at[replay.current_slots(rs.buf), t].set(r_psi)
         buf = replay.add_step(rs.buf, t, action, env_state.obs, feats)
         rs = rs.replace(key=key, env=env_state, buf=buf, ep_return=rs.ep_return + env_state.reward,
-                        ep_cost=rs.ep_cost + env_state.info["cost"])
+                        ep_cost=rs.ep_cost + env_state.info["cost"], pref=pref)
         return rs, (k_ep, k_fb, k_upd)
 
     def _turn_over(self, rs: RunState, last, key: jax.Array):
@@ -258,17 +275,14 @@ class Trainer:
         Only the small new-episode draw sits in a cond; the buffer writes are masked scatters (a
         buffer passed through a cond is copied every step).
         """
-        E = self.cfg.num_envs
-        static_last = last is True
-        if static_last:
+        if last is True:
             z, alpha, env_state = self._draw_episode(key, rs.run_alpha)
         else:
             z, alpha, env_state = jax.lax.cond(last, lambda k: self._draw_episode(k, rs.run_alpha),
                                                lambda k: (rs.z, rs.alpha, rs.env), key)
-        pred = None
-        if self.method.pred_returns:
-            ep_pred = lambda: self.episode_pred_returns(rs.reward.params, rs.buf, replay.current_slots(rs.buf))  # noqa: E731
-            pred = ep_pred() if static_last else jax.lax.cond(last, ep_pred, lambda: jnp.zeros((E,)))
+        # SMERL+PbRL's R_hat(tau) of the closing episodes: their steps' stored r_psi (no session falls
+        # inside an episode, so one reward model scored them all).
+        pred = jnp.sum(rs.pref[replay.current_slots(rs.buf)], -1) if self.method.pred_returns else None
         last = jnp.asarray(last)
         buf = replay.maybe_turn_over(rs.buf, last, rs.ep_return, env_state.obs, z, alpha, pred)
         nan = jnp.full((), jnp.nan)
@@ -284,17 +298,16 @@ class Trainer:
         if not self.method.reward_model or self.human:
             return rs
         is_fb = jnp.any(step == jnp.asarray(self.feedback_steps, jnp.int32))
-        if self.method.pred_returns:
-            # Only the (C,) predicted returns leave the cond, never the buffer itself.
-            def session(r):
-                r = preference.feedback_session(self.rew_m, r, rs.buf, key, rs.run_queries)
-                return r, self.relabel_pred_returns(rs.replace(reward=r)).buf.pred_return
 
-            reward, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.buf.pred_return), rs.reward)
-            return rs.replace(reward=reward, buf=rs.buf.replace(pred_return=pred))
-        session = lambda r: preference.feedback_session(self.rew_m, r, rs.buf, key, rs.run_queries)  # noqa: E731
-        reward = jax.lax.cond(is_fb, session, lambda r: r, rs.reward)
-        return rs.replace(reward=reward)
+        # The reward model and the (C, T) relabelled r_psi (with SMERL+PbRL's (C,) episode returns)
+        # leave the cond, never the buffer itself.
+        def session(r):
+            r = preference.feedback_session(self.rew_m, r, rs.buf, key, rs.run_queries)
+            pref = self.relabel(r.params, rs.buf)
+            return r, pref, jnp.sum(pref, -1) if self.method.pred_returns else rs.buf.pred_return
+
+        reward, pref, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.pref, rs.buf.pred_return), rs.reward)
+        return rs.replace(reward=reward, pref=pref, buf=rs.buf.replace(pred_return=pred))
 
     def _switch(self, rs: RunState, step: jax.Array, key: jax.Array) -> RunState:
         """CDP's goal fit at its switch step (an episode's last step; the predicate is the unbatched
@@ -425,7 +438,7 @@ class Trainer:
         keys = jax.random.split(key, label.shape[0])
         reward = jax.vmap(lambda r, xi, li, vi, k, q: preference.apply_labels(self.rew_m, r, xi, li, vi, k, q))(
             states.reward, x, label, valid, keys, states.run_queries)
-        return states.replace(reward=reward)
+        return jax.vmap(self.relabelled)(states.replace(reward=reward))
 
     def init_runs(self, runs: RunInputs) -> RunState:
         return jax.vmap(self.init)(runs)

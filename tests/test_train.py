@@ -1,8 +1,10 @@
 """The one-scan trainer: vmapped seeds differ, the same seed repeats bit for bit, alpha sweeps."""
 import jax
+import jax.numpy as jnp
 import numpy as np
+import pytest
 
-from hasd_jax import train
+from hasd_jax import preference, replay, runner, train
 from hasd_jax.config import make_config
 
 TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
@@ -72,3 +74,42 @@ def test_episode_scan_equals_the_per_step_path():
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(np.asarray(ma["critic_loss"][T:n - 1]), np.asarray(mb1["critic_loss"][T:]), rtol=1e-5)
     assert np.all(np.isnan(np.asarray(ma["critic_loss"][:T])))  # no updates before the learning start
+
+
+def _r_psi_now(trainer, states, run: int = 0):
+    """(stored r_psi, the run's current ensemble on the same transitions), completed episodes only."""
+    buf = jax.tree.map(lambda x: x[run], states.buf)
+    params = jax.tree.map(lambda x: x[run], states.reward.params)
+    done = np.asarray(replay.complete_mask(buf))
+    model = preference.predict(trainer.rew_m, params, jnp.concatenate([buf.obs[:, :-1], buf.action], -1))
+    return np.asarray(states.pref[run])[done], np.asarray(model)[done]
+
+
+@pytest.mark.parametrize("method", ["hasd", "smerl_pbrl"])
+def test_stored_r_psi_is_what_the_current_reward_model_says(method):
+    """r_psi is stored as each step is written and relabelled for the whole buffer after each
+    session, so an update reads what the current ensemble says of a sampled transition (as if it
+    were evaluated at sample time), and SMERL+PbRL's episode returns are their steps' sum."""
+    trainer, states, logs = train.train(_cfg(method))
+    assert int(states.reward.sessions[0]) == 2 and states.pref.shape == states.buf.action.shape[:3]
+    stored, model = _r_psi_now(trainer, states)
+    assert stored.shape[0] >= 20  # episodes from before the last session, relabelled, and after it
+    np.testing.assert_allclose(stored, model, rtol=1e-5, atol=1e-6)
+    if method == "smerl_pbrl":
+        done = np.asarray(replay.complete_mask(jax.tree.map(lambda x: x[0], states.buf)))
+        np.testing.assert_allclose(np.asarray(states.buf.pred_return[0])[done], model.sum(-1), rtol=1e-4, atol=1e-4)
+    assert np.isfinite(logs[-1]["pref_reward"][0])
+
+
+def test_a_checkpoint_without_stored_r_psi_is_relabelled(tmp_path):
+    """A checkpoint written before RunState.pref existed lacks it: restored, it is computed from the
+    restored reward model, not left at zeros."""
+    cfg = _cfg()
+    group = runner.create_group(cfg, str(tmp_path), "old")
+    trainer, states, _ = train.train(cfg)
+    runner.save_checkpoint(group, cfg.steps, states.replace(pref=None))
+    _, _, trainer, step, restored = runner.restore_group(group)
+    stored, model = _r_psi_now(trainer, restored)
+    assert step == cfg.steps and np.abs(stored).max() > 0
+    np.testing.assert_allclose(stored, model, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(stored, _r_psi_now(trainer, states)[0], rtol=1e-5, atol=1e-6)
