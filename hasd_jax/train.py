@@ -144,12 +144,12 @@ class Trainer:
                         cdp=vq, run_queries=jnp.asarray(run.queries, jnp.int32), pref=pref)
 
     def relabel(self, reward_params, buf: replay.Replay) -> jax.Array:
-        """(C, T) r_psi of every stored transition, 256 episodes at a time."""
+        """(C, T) r_psi of every stored transition, 64 episodes at a time."""
         def episode(slot):
             return preference.predict(self.rew_m, reward_params,
                                       jnp.concatenate([buf.obs[slot, :-1], buf.action[slot]], -1))
 
-        return jax.lax.map(episode, jnp.arange(buf.capacity), batch_size=256)
+        return jax.lax.map(episode, jnp.arange(buf.capacity), batch_size=64)
 
     def relabelled(self, rs: RunState) -> RunState:
         """`rs` with `pref` (and SMERL+PbRL's episode returns under r_psi) recomputed from its reward
