@@ -153,7 +153,7 @@ class Trainer:
 
     def relabelled(self, rs: RunState) -> RunState:
         """`rs` with `pref` (and SMERL+PbRL's episode returns under r_psi) recomputed from its reward
-        model, after that model changed outside a session (outside labels, an older checkpoint)."""
+        model, after that model changed (a session, outside labels, an older checkpoint)."""
         if not self.method.reward_model:
             return rs
         pref = self.relabel(rs.reward.params, rs.buf)
@@ -303,8 +303,8 @@ class Trainer:
         # leave the cond, never the buffer itself.
         def session(r):
             r = preference.feedback_session(self.rew_m, r, rs.buf, key, rs.run_queries)
-            pref = self.relabel(r.params, rs.buf)
-            return r, pref, jnp.sum(pref, -1) if self.method.pred_returns else rs.buf.pred_return
+            new = self.relabelled(rs.replace(reward=r))
+            return r, new.pref, new.buf.pred_return
 
         reward, pref, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.pref, rs.buf.pred_return), rs.reward)
         return rs.replace(reward=reward, pref=pref, buf=rs.buf.replace(pred_return=pred))
