@@ -30,8 +30,8 @@ from hasd_jax.config import make_config
 from hasd_jax.train import make_trainer, run_inputs
 
 
-def bare_tqc(cfg, obs_dim: int, act_dim: int, runs: int, updates: int) -> float:
-    """Critic updates/s of `update_block` alone on fixed random batches (the ceiling)."""
+def bare_tqc_loop(cfg, obs_dim: int, act_dim: int, runs: int, updates: int):
+    """The jitted bare `update_block` loop on fixed random batches, its states and its critic updates per call."""
     m = tqc.make_sac(cfg.sac, act_dim)
     B, U = cfg.sac.batch_size, cfg.sac.utd
     keys = jax.random.split(jax.random.PRNGKey(0), runs)
@@ -49,14 +49,37 @@ def bare_tqc(cfg, obs_dim: int, act_dim: int, runs: int, updates: int) -> float:
 
         return jax.lax.scan(body, states, jax.random.split(key, steps))[0]
 
+    return loop, states, steps * U * runs
+
+
+def bare_tqc(cfg, obs_dim: int, act_dim: int, runs: int, updates: int) -> float:
+    """Critic updates/s of `update_block` alone on fixed random batches (the ceiling)."""
+    loop, states, total = bare_tqc_loop(cfg, obs_dim, act_dim, runs, updates)
     jax.block_until_ready(loop(states, jax.random.PRNGKey(1)))
     t = time.perf_counter()
     jax.block_until_ready(loop(states, jax.random.PRNGKey(2)))
-    return steps * U * runs / (time.perf_counter() - t)
+    return total / (time.perf_counter() - t)
 
 
 def _tree_bytes(tree) -> int:
     return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(tree)))
+
+
+def prepared_step(env: str, method: str, runs: int, steps: int, preset: str = "paper", per_step_path: bool = False,
+                  **overrides):
+    """The trainer's jitted chunk and its states filled past the learning start: what `full_step` times.
+
+    Returns (cfg, trainer, chunk, states, steps, n): `steps` rounded to whole episodes, `n` the timed length."""
+    cfg = make_config(env, method, preset, seeds=runs, **{"sac.learning_starts": 1000, **overrides})
+    tr = make_trainer(cfg)
+    T = tr.horizon
+    steps = max(1, round(steps / T)) * T
+    n = steps - 1 if per_step_path else steps
+    init, chunk = tr.jitted()
+    states = init(run_inputs(cfg))
+    states, _ = chunk(states, 0, tr.update_start)  # fill past learning_starts
+    jax.block_until_ready(states)
+    return cfg, tr, chunk, states, steps, n
 
 
 def full_step(env: str, method: str, runs: int, steps: int, preset: str = "paper", per_step_path: bool = False,
@@ -66,16 +89,8 @@ def full_step(env: str, method: str, runs: int, steps: int, preset: str = "paper
     `steps` (scan steps) is rounded to whole episodes; `per_step_path` times one step fewer, which
     sends the chunk through the general path with its per-step conds.
     """
-    cfg = make_config(env, method, preset, seeds=runs, **{"sac.learning_starts": 1000, **overrides})
-    tr = make_trainer(cfg)
-    T = tr.horizon
-    steps = max(1, round(steps / T)) * T
-    n = steps - 1 if per_step_path else steps
-    init, chunk = tr.jitted()
-    states = init(run_inputs(cfg))
+    cfg, tr, chunk, states, steps, n = prepared_step(env, method, runs, steps, preset, per_step_path, **overrides)
     state_bytes = _tree_bytes(states)
-    states, _ = chunk(states, 0, tr.update_start)  # fill past learning_starts
-    jax.block_until_ready(states)
     t = time.perf_counter()
     states, _ = chunk(states, tr.update_start, n)  # compile the timed length (and run it once)
     jax.block_until_ready(states)

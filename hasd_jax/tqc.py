@@ -6,6 +6,7 @@ auto-tuned towards -|A|.
 """
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import jax
@@ -93,6 +94,7 @@ def quantile_huber_loss(atoms: jax.Array, target: jax.Array) -> jax.Array:
     return jnp.mean(weight * huber)
 
 
+@partial(jax.named_call, name="critic_update")
 def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, discount, key):
     """One critic step and a Polyak target step; discount = gamma * (1 - terminal)."""
     mean, log_std = m.actor.apply(s.actor, next_obs)
@@ -113,6 +115,7 @@ def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, dis
     return s.replace(critic=critic, critic_opt=critic_opt, target_critic=target_critic), loss
 
 
+@partial(jax.named_call, name="actor_update")
 def actor_update(m: SACModules, s: SACState, obs, key):
     """One actor step and one entropy-temperature step."""
     alpha = jnp.exp(s.log_alpha)

@@ -212,25 +212,30 @@ class Trainer:
     def _update(self, rs: RunState, key: jax.Array):
         cfg = self.cfg
         k_batch, k_sac, key = jax.random.split(key, 3)
-        batch = replay.sample_transitions(rs.buf, k_batch, (cfg.sac.utd, cfg.sac.batch_size))
+        with jax.named_scope("sample"):
+            batch = replay.sample_transitions(rs.buf, k_batch, (cfg.sac.utd, cfg.sac.batch_size))
         metrics = {}
         phi = rs.phi
         if self.uses_phi:
-            for i in range(cfg.skill.phi_updates):
-                j = i % cfg.sac.utd
-                phi, pm = lsd.phi_update(self.phi_m, phi, batch["obs"][j], batch["next_obs"][j], batch["z"][j])
+            with jax.named_scope("phi_update"):
+                for i in range(cfg.skill.phi_updates):
+                    j = i % cfg.sac.utd
+                    phi, pm = lsd.phi_update(self.phi_m, phi, batch["obs"][j], batch["next_obs"][j], batch["z"][j])
             metrics.update(pm)
         disc = rs.disc
         if self.uses_disc:
-            disc, dm = diayn.disc_update(self.phi_m, disc, batch["next_obs"][0], batch["z"][0])
+            with jax.named_scope("disc_update"):
+                disc, dm = diayn.disc_update(self.phi_m, disc, batch["next_obs"][0], batch["z"][0])
             metrics.update(dm)
         rs = rs.replace(phi=phi, disc=disc)
-        parts = self.reward_parts(rs, batch)
+        with jax.named_scope("reward"):
+            parts = self.reward_parts(rs, batch)
         alpha = batch["alpha"] if self.method.alpha_sampled else jnp.broadcast_to(rs.run_alpha, batch["alpha"].shape)
         if self.method.reward_model:
             alpha = jnp.where(rs.reward.sessions > 0, alpha, 0.0)  # alpha = 0 until tau
             metrics["pref_reward"] = jnp.mean(parts["pref"])
-        r = self.method.compose(parts, alpha)
+        with jax.named_scope("reward"):
+            r = self.method.compose(parts, alpha)
         sac_batch = {
             "obs": self.policy_obs(batch["obs"], batch["z"], batch["alpha"]),
             "next_obs": self.policy_obs(batch["next_obs"], batch["z"], batch["alpha"]),
@@ -253,21 +258,26 @@ class Trainer:
         E = self.cfg.num_envs
         t = step % self.horizon
         key, k_act, k_rand, k_ep, k_fb, k_upd = jax.random.split(rs.key, 6)
-        pobs = self.policy_obs(rs.env.obs, rs.z, rs.alpha)
-        a_pol = tqc.act(self.sac_m, rs.sac.actor, pobs, k_act)
-        a_rand = jax.random.uniform(k_rand, (E, self.act_dim), minval=-1.0, maxval=1.0)
-        action = jnp.where(step < self.random_until, a_rand, a_pol)
-        env_state = jax.vmap(self.env.step)(rs.env, action)
+        with jax.named_scope("act"):
+            pobs = self.policy_obs(rs.env.obs, rs.z, rs.alpha)
+            a_pol = tqc.act(self.sac_m, rs.sac.actor, pobs, k_act)
+            a_rand = jax.random.uniform(k_rand, (E, self.act_dim), minval=-1.0, maxval=1.0)
+            action = jnp.where(step < self.random_until, a_rand, a_pol)
+        with jax.named_scope("env_step"):
+            env_state = jax.vmap(self.env.step)(rs.env, action)
         feats = {k: env_state.info[k] for k in self.env.feature_keys}
         pref = rs.pref
         if self.method.reward_model:
-            r_psi = preference.predict(self.rew_m, rs.reward.params, jnp.concatenate([rs.env.obs, action], -1))
-            pref = pref.at[replay.current_slots(rs.buf), t].set(r_psi)
-        buf = replay.add_step(rs.buf, t, action, env_state.obs, feats)
+            with jax.named_scope("score_r_psi"):
+                r_psi = preference.predict(self.rew_m, rs.reward.params, jnp.concatenate([rs.env.obs, action], -1))
+                pref = pref.at[replay.current_slots(rs.buf), t].set(r_psi)
+        with jax.named_scope("buffer_write"):
+            buf = replay.add_step(rs.buf, t, action, env_state.obs, feats)
         rs = rs.replace(key=key, env=env_state, buf=buf, ep_return=rs.ep_return + env_state.reward,
                         ep_cost=rs.ep_cost + env_state.info["cost"], pref=pref)
         return rs, (k_ep, k_fb, k_upd)
 
+    @partial(jax.named_call, name="turn_over")
     def _turn_over(self, rs: RunState, last, key: jax.Array):
         """Close the episodes and open new ones where `last` (a traced bool, or True when the caller
         knows statically that this is an episode's final step: then no cond at all).
@@ -293,6 +303,7 @@ class Trainer:
                         ep_cost=rs.ep_cost * keep)
         return rs, ep_metrics
 
+    @partial(jax.named_call, name="feedback")
     def _feedback(self, rs: RunState, step: jax.Array, key: jax.Array) -> RunState:
         """The simulated teacher's session, inside the jit, at the scheduled scan steps."""
         if not self.method.reward_model or self.human:
@@ -309,6 +320,7 @@ class Trainer:
         reward, pref, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.pref, rs.buf.pred_return), rs.reward)
         return rs.replace(reward=reward, pref=pref, buf=rs.buf.replace(pred_return=pred))
 
+    @partial(jax.named_call, name="switch")
     def _switch(self, rs: RunState, step: jax.Array, key: jax.Array) -> RunState:
         """CDP's goal fit at its switch step (an episode's last step; the predicate is the unbatched
         step, so it stays a real cond under vmap)."""
