@@ -40,16 +40,38 @@ SCOPES = ("act", "env_step", "score_r_psi", "buffer_write", "turn_over", "feedba
 # CPU thunks that only run other thunks: counting them would count their contents twice.
 _CONTROL = re.compile(r"^(while|conditional|call|command_buffer)[._]")
 _WRAPPED = re.compile(r"^(?:[a-z_]+\()+|\)+$")
-_HLO_LINE = re.compile(r"^\s*(?:ROOT )?%(\S+) = .*?metadata=\{op_name=\"([^\"]*)\"")
+_HLO_LINE = re.compile(r"^\s*(?:ROOT )?%(\S+) = ")
+_OP_NAME = re.compile(r"metadata=\{op_name=\"([^\"]*)\"")
+_CALLS = re.compile(r"calls=%([\w.\-]+)")
+_COMPUTATION = re.compile(r"^(?:ENTRY )?%([\w.\-]+) ")
 
 
 def op_scopes(hlo_text: str) -> dict[str, str]:
-    """HLO instruction name -> its op_name metadata (the jax name stack), from compiled HLO text."""
-    out = {}
+    """HLO instruction name -> its op_name metadata (the jax name stack), from compiled HLO text.
+
+    A fusion without metadata of its own (XLA CPU's library fusions) takes that of its fused
+    computation's root."""
+    out, calls, comp_name, current = {}, {}, {}, None
     for line in hlo_text.splitlines():
+        c = _COMPUTATION.match(line)
+        if c:
+            current = c.group(1)
+            continue
         m = _HLO_LINE.match(line)
-        if m:
-            out[m.group(1)] = m.group(2)
+        if not m:
+            continue
+        name, op = m.group(1), _OP_NAME.search(line)
+        if op:
+            out[name] = op.group(1)
+            if current and (current not in comp_name or line.lstrip().startswith("ROOT")):
+                comp_name[current] = op.group(1)
+        else:
+            called = _CALLS.search(line)
+            if called:
+                calls[name] = called.group(1)
+    for name, comp in calls.items():
+        if comp in comp_name:
+            out[name] = comp_name[comp]
     return out
 
 
