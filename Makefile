@@ -30,7 +30,7 @@ TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS)
 	$(if $(NAME),--name $(NAME)) \
 	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES))
 
-.PHONY: install install-test browser train eval test bench bench-sharding bench-rooms experiment label reward-model clean
+.PHONY: install install-test browser train eval test bench bench-sharding bench-rooms profile experiment label reward-model clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -63,6 +63,10 @@ bench-sharding: install  ## runs/s of the Nav2D alpha grid sharded over 1..all l
 
 bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
 	$(BIN)/python -m experiments.bench_rooms --compile-workers 8 --out results/bench/rooms_$(shell date +%Y%m%d).json
+
+profile: install  ## make profile [ENV=nav2d METHOD=hasd PRESET=paper SEEDS=1 (runs)]: device time per scope of the step vs bare TQC (GPU)
+	$(BIN)/python -m experiments.profile_step --env $(ENV) --method $(METHOD) --preset $(if $(filter command line,$(origin PRESET)),$(PRESET),paper) \
+		--runs $(SEEDS) --out results/bench/profile_$(ENV)_$(shell date +%Y%m%d).json
 
 experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|fast|paper [STEPS=] [SEEDS=] [ROBOTS=] [BUDGETS=] [METHODS=] [STORED=1] -> results/<NAME>/<SCALE>/
 	@test -n "$(NAME)" || (echo "error: give NAME=<experiment>" >&2; exit 2)
