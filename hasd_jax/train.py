@@ -44,7 +44,7 @@ class RunState:
     # keeps its position in the checkpoint (runner.restore_checkpoint fills it in for older ones).
     run_queries: Any = None
     # (C, T) r_psi(s_t, a_t) of every stored transition under the current reward model (reward-model
-    # methods; None otherwise): written as each step is stored and rewritten for the whole buffer
+    # methods; None otherwise): written for each episode as it ends and rewritten for the whole buffer
     # after each session, as PEBBLE relabels its buffer. r_psi changes only at sessions, so this
     # gives the updates the same reward as evaluating the ensemble on every sampled batch, which at
     # the paper preset costs about 30 % of the TQC updates' own work. Kept beside the buffer, not in
@@ -143,13 +143,13 @@ class Trainer:
                         sac=sac, phi=phi, reward=reward, disc=disc, run_alpha=jnp.asarray(run.alpha, jnp.float32),
                         cdp=vq, run_queries=jnp.asarray(run.queries, jnp.int32), pref=pref)
 
+    def episode_r_psi(self, reward_params, buf: replay.Replay, slot: jax.Array) -> jax.Array:
+        """(T,) r_psi(s_t, a_t) of the episode in `slot`."""
+        return preference.predict(self.rew_m, reward_params, jnp.concatenate([buf.obs[slot, :-1], buf.action[slot]], -1))
+
     def relabel(self, reward_params, buf: replay.Replay) -> jax.Array:
         """(C, T) r_psi of every stored transition, 64 episodes at a time."""
-        def episode(slot):
-            return preference.predict(self.rew_m, reward_params,
-                                      jnp.concatenate([buf.obs[slot, :-1], buf.action[slot]], -1))
-
-        return jax.lax.map(episode, jnp.arange(buf.capacity), batch_size=64)
+        return jax.lax.map(partial(self.episode_r_psi, reward_params, buf), jnp.arange(buf.capacity), batch_size=64)
 
     def relabelled(self, rs: RunState) -> RunState:
         """`rs` with `pref` (and SMERL+PbRL's episode returns under r_psi) recomputed from its reward
@@ -266,15 +266,10 @@ class Trainer:
         with jax.named_scope("env_step"):
             env_state = jax.vmap(self.env.step)(rs.env, action)
         feats = {k: env_state.info[k] for k in self.env.feature_keys}
-        pref = rs.pref
-        if self.method.reward_model:
-            with jax.named_scope("score_r_psi"):
-                r_psi = preference.predict(self.rew_m, rs.reward.params, jnp.concatenate([rs.env.obs, action], -1))
-                pref = pref.at[replay.current_slots(rs.buf), t].set(r_psi)
         with jax.named_scope("buffer_write"):
             buf = replay.add_step(rs.buf, t, action, env_state.obs, feats)
         rs = rs.replace(key=key, env=env_state, buf=buf, ep_return=rs.ep_return + env_state.reward,
-                        ep_cost=rs.ep_cost + env_state.info["cost"], pref=pref)
+                        ep_cost=rs.ep_cost + env_state.info["cost"])
         return rs, (k_ep, k_fb, k_upd)
 
     @partial(jax.named_call, name="turn_over")
@@ -290,9 +285,20 @@ class Trainer:
         else:
             z, alpha, env_state = jax.lax.cond(last, lambda k: self._draw_episode(k, rs.run_alpha),
                                                lambda k: (rs.z, rs.alpha, rs.env), key)
-        # SMERL+PbRL's R_hat(tau) of the closing episodes: their steps' stored r_psi (no session falls
-        # inside an episode, so one reward model scored them all).
-        pred = jnp.sum(rs.pref[replay.current_slots(rs.buf)], -1) if self.method.pred_returns else None
+        pref, pred = rs.pref, None
+        if self.method.reward_model:
+            # r_psi of the closing episodes, scored once, all T steps as one batch, at their end:
+            # sampling never reads an episode in progress, and one pass over T transitions costs
+            # fewer launches than T passes over one, with no per-step write into the (C, T) array.
+            slots = replay.current_slots(rs.buf)
+            with jax.named_scope("score_r_psi"):
+                def score():
+                    return jax.vmap(partial(self.episode_r_psi, rs.reward.params, rs.buf))(slots)
+
+                rows = score() if last is True else jax.lax.cond(last, score, lambda: rs.pref[slots])
+                pref = rs.pref.at[slots].set(rows)
+            # SMERL+PbRL's R_hat(tau) of the closing episodes
+            pred = jnp.sum(rows, -1) if self.method.pred_returns else None
         last = jnp.asarray(last)
         buf = replay.maybe_turn_over(rs.buf, last, rs.ep_return, env_state.obs, z, alpha, pred)
         nan = jnp.full((), jnp.nan)
@@ -300,7 +306,7 @@ class Trainer:
                       "episode_cost": jnp.where(last, jnp.mean(rs.ep_cost), nan)}
         keep = jnp.where(last, 0.0, 1.0)
         rs = rs.replace(env=env_state, z=z, alpha=alpha, buf=buf, ep_return=rs.ep_return * keep,
-                        ep_cost=rs.ep_cost * keep)
+                        ep_cost=rs.ep_cost * keep, pref=pref)
         return rs, ep_metrics
 
     @partial(jax.named_call, name="feedback")
