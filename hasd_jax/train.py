@@ -145,7 +145,8 @@ class Trainer:
 
     def episode_r_psi(self, reward_params, buf: replay.Replay, slot: jax.Array) -> jax.Array:
         """(T,) r_psi(s_t, a_t) of the episode in `slot`."""
-        return preference.predict(self.rew_m, reward_params, jnp.concatenate([buf.obs[slot, :-1], buf.action[slot]], -1))
+        x = jnp.concatenate([buf.obs[slot, :-1], buf.action[slot]], -1)
+        return preference.predict(self.rew_m, reward_params, x)
 
     def relabel(self, reward_params, buf: replay.Replay) -> jax.Array:
         """(C, T) r_psi of every stored transition, 64 episodes at a time."""
@@ -230,11 +231,11 @@ class Trainer:
         rs = rs.replace(phi=phi, disc=disc)
         with jax.named_scope("reward"):
             parts = self.reward_parts(rs, batch)
-        alpha = batch["alpha"] if self.method.alpha_sampled else jnp.broadcast_to(rs.run_alpha, batch["alpha"].shape)
-        if self.method.reward_model:
-            alpha = jnp.where(rs.reward.sessions > 0, alpha, 0.0)  # alpha = 0 until tau
-            metrics["pref_reward"] = jnp.mean(parts["pref"])
-        with jax.named_scope("reward"):
+            alpha = (batch["alpha"] if self.method.alpha_sampled
+                     else jnp.broadcast_to(rs.run_alpha, batch["alpha"].shape))
+            if self.method.reward_model:
+                alpha = jnp.where(rs.reward.sessions > 0, alpha, 0.0)  # alpha = 0 until tau
+                metrics["pref_reward"] = jnp.mean(parts["pref"])
             r = self.method.compose(parts, alpha)
         sac_batch = {
             "obs": self.policy_obs(batch["obs"], batch["z"], batch["alpha"]),
