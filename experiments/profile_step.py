@@ -43,15 +43,17 @@ _WRAPPED = re.compile(r"^(?:[a-z_]+\()+|\)+$")
 _HLO_LINE = re.compile(r"^\s*(?:ROOT )?%(\S+) = ")
 _OP_NAME = re.compile(r"metadata=\{op_name=\"([^\"]*)\"")
 _CALLS = re.compile(r"calls=%([\w.\-]+)")
+_OPERAND = re.compile(r"%([\w.\-]+)")
 _COMPUTATION = re.compile(r"^(?:ENTRY )?%([\w.\-]+) ")
 
 
 def op_scopes(hlo_text: str) -> dict[str, str]:
     """HLO instruction name -> its op_name metadata (the jax name stack), from compiled HLO text.
 
-    A fusion without metadata of its own (XLA CPU's library fusions) takes that of its fused
-    computation's root."""
-    out, calls, comp_name, current = {}, {}, {}, None
+    XLA CPU's library fusions (its dots) carry no metadata, nor do their fused computations: such
+    an op takes that of its fused computation's root, else that of its first operand that has one
+    (the layer's input, in the same scope). XLA's own copies keep none (they are counted apart)."""
+    out, calls, operands, comp_name, current = {}, {}, {}, {}, None
     for line in hlo_text.splitlines():
         c = _COMPUTATION.match(line)
         if c:
@@ -65,13 +67,22 @@ def op_scopes(hlo_text: str) -> dict[str, str]:
             out[name] = op.group(1)
             if current and (current not in comp_name or line.lstrip().startswith("ROOT")):
                 comp_name[current] = op.group(1)
-        else:
-            called = _CALLS.search(line)
-            if called:
-                calls[name] = called.group(1)
+            continue
+        rhs = line[m.end():]
+        called = _CALLS.search(rhs)
+        if called:
+            calls[name] = called.group(1)
+        if not re.match(r"\S+ copy\(", rhs):
+            operands[name] = _OPERAND.findall(rhs.split("calls=")[0])
     for name, comp in calls.items():
         if comp in comp_name:
             out[name] = comp_name[comp]
+    for _ in range(8):  # operands of operands, a few levels deep
+        found = {n: next(out[o] for o in ops if o in out) for n, ops in operands.items()
+                 if n not in out and any(o in out for o in ops)}
+        if not found:
+            break
+        out.update(found)
     return out
 
 

@@ -22,6 +22,20 @@ def test_op_scopes_reads_instruction_names_and_their_name_stack():
     assert ps.op_scopes(hlo) == {"fusion.3": "jit(f)/act/tanh", "dot.1": "jit(f)/vmap(critic_update)/dot_general"}
 
 
+def test_op_scopes_gives_a_library_fusion_without_metadata_its_input_scope():
+    """XLA CPU's dot fusions carry no metadata: they take their first operand's, through chains."""
+    hlo = ('%fused_computation.9 (p: f32[4,4]) -> f32[4,4] {\n  ROOT %dot.2 = f32[4,4]{1,0} dot(%p, %p)\n}\n\n'
+           'ENTRY %main (x: f32[4,4]) -> f32[4,4] {\n'
+           '  %relu.1 = f32[4,4]{1,0} maximum(%x, %c), metadata={op_name="jit(f)/vmap(phi_update)/max"}\n'
+           '  %ynn_fusion.5 = f32[4,4]{1,0} fusion(%relu.1), kind=kCustom, calls=%fused_computation.9\n'
+           '  %ynn_fusion.6 = f32[4,4]{1,0} fusion(%ynn_fusion.5), kind=kCustom, calls=%fused_computation.9\n'
+           '  ROOT %copy.3 = f32[4,4]{1,0} copy(%ynn_fusion.6)\n}\n')
+    scopes = ps.op_scopes(hlo)
+    assert ps.scope_of(scopes["ynn_fusion.5"]) == "phi_update"
+    assert ps.scope_of(scopes["ynn_fusion.6"]) == "phi_update"
+    assert "copy.3" not in scopes  # XLA's copies are counted on their own
+
+
 def test_busy_time_is_the_union_of_overlapping_intervals():
     ops = [{"ts": 0.0, "dur": 10.0}, {"ts": 5.0, "dur": 10.0}, {"ts": 30.0, "dur": 5.0}, {"ts": 31.0, "dur": 1.0}]
     assert ps.busy_time(ops) == pytest.approx(20.0)  # [0, 15) and [30, 35)
