@@ -187,30 +187,33 @@ def profile(env: str = "nav2d", method: str = "hasd", preset: str = "paper", run
             keep_trace: str | None = None, **overrides) -> dict:
     """The full step's and the bare-TQC loop's tables, traced in this process one after the other."""
     cfg, tr, chunk, states, steps, n = prepared_step(env, method, runs, steps, preset, **overrides)
-    states, _ = chunk(states, tr.update_start, n)  # compile the traced length, run it once
+    # One compile of the traced length: its executable runs every call below and gives the HLO the
+    # trace's op names refer to (the length is static, so the executable takes states and step0).
+    run = chunk.lower(states, tr.update_start, n).compile()
+    hlo = run.as_text()
+    states, _ = run(states, tr.update_start)  # run it once
     jax.block_until_ready(states)
     step0 = tr.update_start + steps
     t = time.perf_counter()
-    states, _ = chunk(states, step0, n)  # untraced, for the profiler's own overhead
+    states, _ = run(states, step0)  # untraced, for the profiler's own overhead
     jax.block_until_ready(states)
     untraced_s = time.perf_counter() - t
-    hlo = chunk.lower(states, step0 + steps, n).compile().as_text()
     root = keep_trace or tempfile.mkdtemp(prefix="hasd-profile-")
     os.makedirs(root, exist_ok=True)
     with open(os.path.join(root, "full_step.hlo.txt"), "w") as fh:
         fh.write(hlo)
-    _, wall, events = traced(lambda: chunk(states, step0 + steps, n)[0], os.path.join(root, "full"))
+    _, wall, events = traced(lambda: run(states, step0 + steps)[0], os.path.join(root, "full"))
     ops, lines = device_ops(events)
     full = summarise(ops, lines, op_scopes(hlo), wall, n * cfg.num_envs)
     full["untraced_wall_us_per_step"] = untraced_s * 1e6 / (n * cfg.num_envs)
 
     U = cfg.sac.utd
     loop, bstates, total = bare_tqc_loop(cfg, tr.policy_obs_dim, tr.act_dim, runs, n * U)
-    jax.block_until_ready(loop(bstates, jax.random.PRNGKey(1)))
-    bhlo = loop.lower(bstates, jax.random.PRNGKey(2)).compile().as_text()
-    _, bwall, bevents = traced(lambda: loop(bstates, jax.random.PRNGKey(2)), os.path.join(root, "bare"))
+    bare_run = loop.lower(bstates, jax.random.PRNGKey(1)).compile()
+    jax.block_until_ready(bare_run(bstates, jax.random.PRNGKey(1)))
+    _, bwall, bevents = traced(lambda: bare_run(bstates, jax.random.PRNGKey(2)), os.path.join(root, "bare"))
     bops, blines = device_ops(bevents)
-    bare = summarise(bops, blines, op_scopes(bhlo), bwall, total // U // runs)  # per block of `utd` updates
+    bare = summarise(bops, blines, op_scopes(bare_run.as_text()), bwall, total // U // runs)  # per block of utd
 
     dev = jax.devices()[0]
     return {"command": "python -m experiments.profile_step " + " ".join(sys.argv[1:]), "env": env, "method": method,
