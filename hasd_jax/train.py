@@ -204,7 +204,7 @@ class Trainer:
         c = self.cfg.cdp
         k_data, k_fit, k_sac = jax.random.split(key, 3)
         b = replay.sample_transitions(rs.buf, k_data, (c.fit_samples,))
-        score = preference.predict(self.rew_m, rs.reward.params, jnp.concatenate([b["obs"], b["action"]], -1))
+        score = rs.pref[b["slot"], b["t"]]  # the stored r_psi of the sampled (completed) transitions
         vq = cdp.fit(self.vq_m, rs.cdp, lsd.phi_input(self.phi_m, b["next_obs"]), score, k_fit)
         sac = (tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, self.cfg.sac.init_log_alpha)
                if c.reset_sac else rs.sac)
