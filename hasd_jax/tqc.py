@@ -1,6 +1,6 @@
 """SAC + TQC (Kuznetsov et al. 2020) losses and updates, pure functions over a flax struct.
 
-Critic target: pool the N x M target atoms, sort, keep the N*M - k*N smallest, then
+Critic target: pool the N x M target atoms, keep the N*M - k*N smallest (a top-k mask), then
 r + gamma * (z - alpha * log pi(a'|s')). Quantile Huber loss with kappa = 1. Entropy temperature
 auto-tuned towards -|A|.
 """
@@ -77,21 +77,33 @@ def act(m: SACModules, actor_params, obs: jax.Array, key: jax.Array | None) -> j
     return networks.sample_tanh_normal(key, mean, log_std)[0]
 
 
-def truncated_target(next_atoms: jax.Array, keep: int) -> jax.Array:
-    """(N, B, M) target atoms -> (B, keep): pooled over nets, sorted, the largest dropped."""
+def truncated_target(next_atoms: jax.Array, keep: int) -> tuple[jax.Array, jax.Array]:
+    """(N, B, M) target atoms -> the pooled (B, N*M) atoms and a 0/1 mask of the `keep` smallest.
+
+    The loss averages over target atoms, so only which atoms are kept matters, not their order:
+    finding the N*M - keep largest with top_k is much cheaper than sorting all N*M (a 4th of the
+    critic update's time on CPU went to the sort). Tied atoms have equal values, so the kept
+    multiset is the sort's."""
     pooled = jnp.moveaxis(next_atoms, 0, 1).reshape(next_atoms.shape[1], -1)
-    return jnp.sort(pooled, axis=-1)[:, :keep]
+    drop = pooled.shape[-1] - keep
+    if drop == 0:
+        return pooled, jnp.ones_like(pooled)
+    _, dropped = jax.lax.top_k(pooled, drop)
+    rows = jnp.arange(pooled.shape[0])[:, None]
+    return pooled, jnp.ones_like(pooled).at[rows, dropped].set(0.0)
 
 
-def quantile_huber_loss(atoms: jax.Array, target: jax.Array) -> jax.Array:
-    """atoms (N, B, M), target (B, K): mean over nets, batch, quantiles and target atoms."""
+def quantile_huber_loss(atoms: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+    """atoms (N, B, M), target (B, K): mean over nets, batch, quantiles and the (masked-in) target atoms."""
     m = atoms.shape[-1]
     tau = (jnp.arange(m, dtype=jnp.float32) + 0.5) / m
     delta = target[None, :, None, :] - atoms[..., None]  # (N, B, M, K)
     abs_d = jnp.abs(delta)
     huber = jnp.where(abs_d <= 1.0, 0.5 * delta**2, abs_d - 0.5)
     weight = jnp.abs(tau[None, None, :, None] - (delta < 0).astype(jnp.float32))
-    return jnp.mean(weight * huber)
+    if mask is None:
+        return jnp.mean(weight * huber)
+    return jnp.sum(weight * huber * mask[None, :, None, :]) / (atoms.shape[0] * m * jnp.sum(mask))
 
 
 @partial(jax.named_call, name="critic_update")
@@ -101,12 +113,12 @@ def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, dis
     next_a, next_logp = networks.sample_tanh_normal(key, mean, log_std)
     next_atoms = m.critic.apply(s.target_critic, jnp.concatenate([next_obs, next_a], -1))
     alpha = jnp.exp(s.log_alpha)
-    target = truncated_target(next_atoms, m.keep) - alpha * next_logp[:, None]
-    target = jax.lax.stop_gradient(reward[:, None] + discount[:, None] * target)
+    pooled, kept = truncated_target(next_atoms, m.keep)
+    target = jax.lax.stop_gradient(reward[:, None] + discount[:, None] * (pooled - alpha * next_logp[:, None]))
 
     def loss_fn(p):
         atoms = m.critic.apply(p, jnp.concatenate([obs, action], -1))
-        return quantile_huber_loss(atoms, target)
+        return quantile_huber_loss(atoms, target, kept)
 
     loss, grads = jax.value_and_grad(loss_fn)(s.critic)
     updates, critic_opt = m.critic_tx.update(grads, s.critic_opt, s.critic)

@@ -12,11 +12,27 @@ from hasd_jax.config import SACConfig
 def test_truncated_target_hand_computation():
     rng = np.random.default_rng(0)
     atoms = rng.normal(size=(3, 4, 25)).astype(np.float32)  # (nets, batch, quantiles)
-    got = np.asarray(tqc.truncated_target(jnp.asarray(atoms), 3 * 25 - 2 * 3))
+    atoms[0, 1, :3] = atoms[2, 1, 5] = 9.0  # a tie among the dropped atoms
+    atoms[1, 2, :8] = 0.25  # a tie straddling nothing special, kept
+    pooled, kept = (np.asarray(x) for x in tqc.truncated_target(jnp.asarray(atoms), 3 * 25 - 2 * 3))
+    assert pooled.shape == kept.shape == (4, 75)
     for b in range(4):
-        pooled = sorted(atoms[:, b, :].ravel().tolist())
-        np.testing.assert_allclose(got[b], pooled[:69], rtol=1e-6)
-    assert got.shape == (4, 69)
+        ref = sorted(atoms[:, b, :].ravel().tolist())
+        np.testing.assert_allclose(sorted(pooled[b][kept[b] == 1].tolist()), ref[:69], rtol=1e-6)
+        assert kept[b].sum() == 69 and set(np.unique(kept[b])) <= {0.0, 1.0}
+
+
+def test_masked_loss_equals_the_loss_on_the_sorted_kept_atoms():
+    """The top-k mask form gives the loss of the reference's sort-and-slice form."""
+    rng = np.random.default_rng(2)
+    atoms, next_atoms = (jnp.asarray(rng.normal(size=(3, 16, 25)).astype(np.float32)) for _ in range(2))
+    pooled, kept = tqc.truncated_target(next_atoms, 69)
+    sliced = jnp.sort(pooled, axis=-1)[:, :69]
+    np.testing.assert_allclose(float(tqc.quantile_huber_loss(atoms, pooled, kept)),
+                               float(tqc.quantile_huber_loss(atoms, sliced)), rtol=1e-5)
+    g_mask = jax.grad(lambda a: tqc.quantile_huber_loss(a, pooled, kept))(atoms)
+    g_sort = jax.grad(lambda a: tqc.quantile_huber_loss(a, sliced))(atoms)
+    np.testing.assert_allclose(np.asarray(g_mask), np.asarray(g_sort), rtol=1e-4, atol=1e-7)
 
 
 def test_quantile_huber_loss_hand_computation():
