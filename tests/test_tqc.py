@@ -99,3 +99,21 @@ def test_alpha_lr_sets_the_temperature_step():
         moves[alpha_lr] = abs(float(s2.log_alpha - s.log_alpha))
     np.testing.assert_allclose(moves[None], 1e-4, rtol=1e-2)
     np.testing.assert_allclose(moves[0.01], 0.01, rtol=1e-2)
+
+
+def test_critic_step_matches_the_sort_reference_form():
+    """One full critic step (target, loss, gradient, Adam, Polyak) gives the same parameters with the
+    reference's sort-and-slice truncation as with tqc's top-k mask (bench_tqc_target times the two)."""
+    from experiments import bench_tqc_target
+
+    cfg = SACConfig(hidden=(32, 32))
+    m = tqc.make_sac(cfg, 2)
+    s = tqc.init_sac(m, jax.random.PRNGKey(0), 4, 2, 0.0)
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    b = {"obs": jax.random.normal(k[0], (64, 4)), "next_obs": jax.random.normal(k[1], (64, 4)),
+         "action": jax.random.uniform(k[2], (64, 2), minval=-1, maxval=1), "reward": jax.random.normal(k[3], (64,)),
+         "discount": jnp.full((64,), 0.99)}
+    ref, ours = (bench_tqc_target.critic_step(m, f)(s, b, k[0]) for f in ("sort", "topk"))
+    for a, c in zip(jax.tree.leaves(ref.critic), jax.tree.leaves(ours.critic)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-4, atol=1e-6)
+    assert not np.allclose(jax.tree.leaves(ours.critic)[0], jax.tree.leaves(s.critic)[0])

@@ -1,0 +1,96 @@
+"""The TQC critic step with its two truncation forms, timed in one process, alternately.
+
+`sort`: the reference's form (tqc_pytorch): sort the N*M pooled target atoms and keep the first
+N*M - k*N. `topk`: ours (`tqc.truncated_target`): find the k*N largest with top_k and mask them out
+of the loss. Both give the same loss (tests/test_tqc.py); this prints what each costs per critic
+step (target, loss, gradient, Adam, Polyak), median over alternated blocks.
+
+    python -m experiments.bench_tqc_target [--batch 256] [--blocks 5] [--calls 100] [--out F.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from hasd_jax import networks, tqc
+from hasd_jax.config import make_config
+
+
+def sorted_kept(next_atoms: jax.Array, keep: int) -> jax.Array:
+    """The reference's truncation: (N, B, M) -> the `keep` smallest pooled atoms of each row, sorted."""
+    pooled = jnp.moveaxis(next_atoms, 0, 1).reshape(next_atoms.shape[1], -1)
+    return jnp.sort(pooled, axis=-1)[:, :keep]
+
+
+def critic_step(m: tqc.SACModules, form: str):
+    """`tqc.critic_update` with the target's truncation in `form` ('topk' is tqc's own)."""
+    if form == "topk":
+        return lambda s, b, key: tqc.critic_update(m, s, b["obs"], b["action"], b["reward"], b["next_obs"],
+                                                   b["discount"], key)[0]
+
+    def step(s, b, key):
+        mean, log_std = m.actor.apply(s.actor, b["next_obs"])
+        next_a, next_logp = networks.sample_tanh_normal(key, mean, log_std)
+        next_atoms = m.critic.apply(s.target_critic, jnp.concatenate([b["next_obs"], next_a], -1))
+        target = sorted_kept(next_atoms, m.keep) - jnp.exp(s.log_alpha) * next_logp[:, None]
+        target = jax.lax.stop_gradient(b["reward"][:, None] + b["discount"][:, None] * target)
+        grads = jax.grad(lambda p: tqc.quantile_huber_loss(
+            m.critic.apply(p, jnp.concatenate([b["obs"], b["action"]], -1)), target))(s.critic)
+        updates, opt = m.critic_tx.update(grads, s.critic_opt, s.critic)
+        critic = optax.apply_updates(s.critic, updates)
+        return s.replace(critic=critic, critic_opt=opt,
+                         target_critic=optax.incremental_update(critic, s.target_critic, m.tau))
+
+    return step
+
+
+def main(batch: int = 256, blocks: int = 5, calls: int = 100, out: str | None = None) -> dict:
+    cfg = make_config("nav2d", "hasd", "paper", seeds=1)
+    obs_dim, act_dim = 4, 2  # Nav2D's (x, y) and a 2-d skill; the policy's input
+    m = tqc.make_sac(cfg.sac, act_dim)
+    s = tqc.init_sac(m, jax.random.PRNGKey(0), obs_dim, act_dim, 0.0)
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    b = {"obs": jax.random.normal(k[0], (batch, obs_dim)), "next_obs": jax.random.normal(k[1], (batch, obs_dim)),
+         "action": jax.random.uniform(k[2], (batch, act_dim), minval=-1.0, maxval=1.0),
+         "reward": jax.random.normal(k[3], (batch,)), "discount": jnp.full((batch,), cfg.sac.gamma)}
+    steps = {f: jax.jit(critic_step(m, f)) for f in ("sort", "topk")}
+    for f in steps.values():
+        jax.block_until_ready(f(s, b, k[0]))  # compile
+    ms = {f: [] for f in steps}
+    for _ in range(blocks):
+        for form, f in steps.items():
+            st = s
+            t = time.perf_counter()
+            for key in jax.random.split(jax.random.PRNGKey(2), calls):
+                st = f(st, b, key)
+            jax.block_until_ready(st)
+            ms[form].append((time.perf_counter() - t) * 1e3 / calls)
+    dev = jax.devices()[0]
+    res = {"command": "python -m experiments.bench_tqc_target " + " ".join(sys.argv[1:]), "batch": batch,
+           "device_kind": dev.device_kind, "backend": jax.default_backend(), "jax": jax.__version__,
+           "ms_per_critic_step": ms, "median_ms": {f: float(np.median(v)) for f, v in ms.items()}}
+    res["speedup_topk_over_sort"] = res["median_ms"]["sort"] / res["median_ms"]["topk"]
+    print(f"device: {dev.device_kind} ({jax.default_backend()}), batch {batch}: critic step sort "
+          f"{res['median_ms']['sort']:.3f} ms, top-k mask {res['median_ms']['topk']:.3f} ms "
+          f"({res['speedup_topk_over_sort']:.2f}x)", flush=True)
+    if out:
+        with open(out, "w") as f:
+            json.dump(res, f, indent=2)
+    return res
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--blocks", type=int, default=5)
+    p.add_argument("--calls", type=int, default=100)
+    p.add_argument("--out", default=None)
+    a = p.parse_args()
+    main(a.batch, a.blocks, a.calls, a.out)
