@@ -89,8 +89,8 @@ def truncated_target(next_atoms: jax.Array, keep: int) -> tuple[jax.Array, jax.A
     if drop == 0:
         return pooled, jnp.ones_like(pooled)
     _, dropped = jax.lax.top_k(pooled, drop)
-    rows = jnp.arange(pooled.shape[0])[:, None]
-    return pooled, jnp.ones_like(pooled).at[rows, dropped].set(0.0)
+    # a one-hot sum, not a scatter: an elementwise reduction XLA can fuse into the loss
+    return pooled, 1.0 - jnp.sum(jax.nn.one_hot(dropped, pooled.shape[-1], dtype=pooled.dtype), axis=-2)
 
 
 def quantile_huber_loss(atoms: jax.Array, target: jax.Array, mask: jax.Array | None = None) -> jax.Array:
