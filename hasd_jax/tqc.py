@@ -81,8 +81,8 @@ def truncated_target(next_atoms: jax.Array, keep: int) -> tuple[jax.Array, jax.A
     """(N, B, M) target atoms -> the pooled (B, N*M) atoms and a 0/1 mask of the `keep` smallest.
 
     The loss averages over target atoms, so only which atoms are kept matters, not their order:
-    finding the N*M - keep largest with top_k is much cheaper than sorting all N*M (a 4th of the
-    critic update's time on CPU went to the sort). Tied atoms have equal values, so the kept
+    finding the N*M - keep largest with top_k is cheaper than sorting all N*M (on CPU the sorts
+    took 15 % of the training step). Tied atoms have equal values, so the kept
     multiset is the sort's."""
     pooled = jnp.moveaxis(next_atoms, 0, 1).reshape(next_atoms.shape[1], -1)
     drop = pooled.shape[-1] - keep
