@@ -17,43 +17,33 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
-from hasd_jax import networks, tqc
+from hasd_jax import tqc
 from hasd_jax.config import make_config
+from hasd_jax.train import make_trainer
 
 
-def sorted_kept(next_atoms: jax.Array, keep: int) -> jax.Array:
-    """The reference's truncation: (N, B, M) -> the `keep` smallest pooled atoms of each row, sorted."""
+def sorted_kept(next_atoms: jax.Array, keep: int) -> tuple[jax.Array, None]:
+    """The reference's truncation: (N, B, M) -> the `keep` smallest pooled atoms of each row, sorted
+    (no mask: the loss averages over all of them)."""
     pooled = jnp.moveaxis(next_atoms, 0, 1).reshape(next_atoms.shape[1], -1)
-    return jnp.sort(pooled, axis=-1)[:, :keep]
+    return jnp.sort(pooled, axis=-1)[:, :keep], None
+
+
+TRUNCATIONS = {"sort": sorted_kept, "topk": tqc.truncated_target}
 
 
 def critic_step(m: tqc.SACModules, form: str):
     """`tqc.critic_update` with the target's truncation in `form` ('topk' is tqc's own)."""
-    if form == "topk":
-        return lambda s, b, key: tqc.critic_update(m, s, b["obs"], b["action"], b["reward"], b["next_obs"],
-                                                   b["discount"], key)[0]
-
-    def step(s, b, key):
-        mean, log_std = m.actor.apply(s.actor, b["next_obs"])
-        next_a, next_logp = networks.sample_tanh_normal(key, mean, log_std)
-        next_atoms = m.critic.apply(s.target_critic, jnp.concatenate([b["next_obs"], next_a], -1))
-        target = sorted_kept(next_atoms, m.keep) - jnp.exp(s.log_alpha) * next_logp[:, None]
-        target = jax.lax.stop_gradient(b["reward"][:, None] + b["discount"][:, None] * target)
-        grads = jax.grad(lambda p: tqc.quantile_huber_loss(
-            m.critic.apply(p, jnp.concatenate([b["obs"], b["action"]], -1)), target))(s.critic)
-        updates, opt = m.critic_tx.update(grads, s.critic_opt, s.critic)
-        critic = optax.apply_updates(s.critic, updates)
-        return s.replace(critic=critic, critic_opt=opt,
-                         target_critic=optax.incremental_update(critic, s.target_critic, m.tau))
-
-    return step
+    truncate = TRUNCATIONS[form]
+    return lambda s, b, key: tqc.critic_update(m, s, b["obs"], b["action"], b["reward"], b["next_obs"],
+                                               b["discount"], key, truncate=truncate)[0]
 
 
 def main(batch: int = 256, blocks: int = 5, calls: int = 100, out: str | None = None) -> dict:
     cfg = make_config("nav2d", "hasd", "paper", seeds=1)
-    obs_dim, act_dim = 4, 2  # Nav2D's (x, y) and a 2-d skill; the policy's input
+    tr = make_trainer(cfg)
+    obs_dim, act_dim = tr.policy_obs_dim, tr.act_dim  # the policy's input: Nav2D's (x, y) and the skill
     m = tqc.make_sac(cfg.sac, act_dim)
     s = tqc.init_sac(m, jax.random.PRNGKey(0), obs_dim, act_dim, 0.0)
     k = jax.random.split(jax.random.PRNGKey(1), 4)

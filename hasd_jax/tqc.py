@@ -77,8 +77,9 @@ def act(m: SACModules, actor_params, obs: jax.Array, key: jax.Array | None) -> j
     return networks.sample_tanh_normal(key, mean, log_std)[0]
 
 
-def truncated_target(next_atoms: jax.Array, keep: int) -> tuple[jax.Array, jax.Array]:
-    """(N, B, M) target atoms -> the pooled (B, N*M) atoms and a 0/1 mask of the `keep` smallest.
+def truncated_target(next_atoms: jax.Array, keep: int) -> tuple[jax.Array, jax.Array | None]:
+    """(N, B, M) target atoms -> the pooled (B, N*M) atoms and a 0/1 mask of the `keep` smallest
+    (None when nothing is dropped).
 
     The loss averages over target atoms, so only which atoms are kept matters, not their order:
     finding the N*M - keep largest with top_k is cheaper than sorting all N*M (on CPU the sorts
@@ -87,7 +88,7 @@ def truncated_target(next_atoms: jax.Array, keep: int) -> tuple[jax.Array, jax.A
     pooled = jnp.moveaxis(next_atoms, 0, 1).reshape(next_atoms.shape[1], -1)
     drop = pooled.shape[-1] - keep
     if drop == 0:
-        return pooled, jnp.ones_like(pooled)
+        return pooled, None
     _, dropped = jax.lax.top_k(pooled, drop)
     # a one-hot sum, not a scatter: an elementwise reduction XLA can fuse into the loss
     return pooled, 1.0 - jnp.sum(jax.nn.one_hot(dropped, pooled.shape[-1], dtype=pooled.dtype), axis=-2)
@@ -107,13 +108,17 @@ def quantile_huber_loss(atoms: jax.Array, target: jax.Array, mask: jax.Array | N
 
 
 @partial(jax.named_call, name="critic_update")
-def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, discount, key):
-    """One critic step and a Polyak target step; discount = gamma * (1 - terminal)."""
+def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, discount, key,
+                  truncate=truncated_target):
+    """One critic step and a Polyak target step; discount = gamma * (1 - terminal).
+
+    `truncate` (next_atoms, keep) -> (target atoms, mask or None) is static; bench_tqc_target
+    passes the reference's sort form to time it against ours in this same step."""
     mean, log_std = m.actor.apply(s.actor, next_obs)
     next_a, next_logp = networks.sample_tanh_normal(key, mean, log_std)
     next_atoms = m.critic.apply(s.target_critic, jnp.concatenate([next_obs, next_a], -1))
     alpha = jnp.exp(s.log_alpha)
-    pooled, kept = truncated_target(next_atoms, m.keep)
+    pooled, kept = truncate(next_atoms, m.keep)
     target = jax.lax.stop_gradient(reward[:, None] + discount[:, None] * (pooled - alpha * next_logp[:, None]))
 
     def loss_fn(p):

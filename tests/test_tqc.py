@@ -24,10 +24,12 @@ def test_truncated_target_hand_computation():
 
 def test_masked_loss_equals_the_loss_on_the_sorted_kept_atoms():
     """The top-k mask form gives the loss of the reference's sort-and-slice form."""
+    from experiments.bench_tqc_target import sorted_kept
+
     rng = np.random.default_rng(2)
     atoms, next_atoms = (jnp.asarray(rng.normal(size=(3, 16, 25)).astype(np.float32)) for _ in range(2))
     pooled, kept = tqc.truncated_target(next_atoms, 69)
-    sliced = jnp.sort(pooled, axis=-1)[:, :69]
+    sliced, _ = sorted_kept(next_atoms, 69)
     np.testing.assert_allclose(float(tqc.quantile_huber_loss(atoms, pooled, kept)),
                                float(tqc.quantile_huber_loss(atoms, sliced)), rtol=1e-5)
     g_mask = jax.grad(lambda a: tqc.quantile_huber_loss(a, pooled, kept))(atoms)
