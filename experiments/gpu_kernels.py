@@ -6,6 +6,8 @@ those per block of the bare-TQC loop predict that ratio. This compiles both prog
 target described by a spec file (`experiments/gpu_specs/*.txtpb`: the device facts XLA's GPU
 compiler uses) through JAX's compile-only topology, then counts, in each loop body of the compiled
 HLO, the instructions that launch a kernel (fusions, library calls, copies, sorts), by named scope.
+A while loop inside the step (the rooms' 9 looped physics substeps) counts its body once per
+iteration of XLA's known trip count, and each iteration is also a device-to-host sync on a GPU.
 
 It needs JAX's CUDA plugin of the installed JAX version (`make install-cuda-aot`: a separate venv
 `.venv-cuda`, about 6 GB), but no GPU:
@@ -28,6 +30,7 @@ _NO_LAUNCH = {"parameter", "get-tuple-element", "tuple", "bitcast", "constant", 
               "replica-id", "opt-barrier"}
 _COMPUTATION = re.compile(r"^(?:ENTRY )?%([\w.\-]+) .*\{\s*$")
 _INSTR = re.compile(r"^(?:ROOT )?%([\w.\-]+) = (\([^)]*\)|\S+)\s+([\w\-]+)\(")
+_TRIPS = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
 
 
 def computations(hlo_text: str) -> dict[str, list[str]]:
@@ -65,6 +68,30 @@ def launches(comps: dict[str, list[str]], name: str, scopes: dict[str, str]) -> 
     return out
 
 
+def launches_with_inner_loops(comps: dict[str, list[str]], name: str, scopes: dict[str, str]) -> collections.Counter:
+    """Kernel launches of one iteration of a loop body, its inner loops run out: an inner while's body
+    and condition count once per iteration (XLA's known trip count), and '<iteration>' counts the
+    iterations, each of which ends on a GPU with a device-to-host copy of the loop predicate and a wait.
+
+    The body alone (`launches`) misses the rooms' physics substeps, a while loop inside the step."""
+    out = collections.Counter()
+    for line in comps[name]:
+        m = _INSTR.match(line)
+        if not m or m.group(3) != "while":
+            continue
+        trips = _TRIPS.search(line)
+        n = int(trips.group(1)) if trips else 1  # unknown: counted once, and said
+        inner = (launches_with_inner_loops(comps, re.search(r"body=%([\w.\-]+)", line).group(1), scopes)
+                 + launches(comps, re.search(r"condition=%([\w.\-]+)", line).group(1), scopes))
+        out.update({k: v * n for k, v in inner.items()})
+        out["<iteration>"] += n
+        out["<unknown trip count>"] += 0 if trips else 1
+    own = launches(comps, name, scopes)
+    own.pop("<while>", None)
+    out.update(own)
+    return +out
+
+
 def loop_bodies(hlo_text: str) -> list[dict]:
     """Every while loop of a compiled program: its body's launches per iteration, by scope."""
     from experiments.profile_step import op_scopes
@@ -77,8 +104,13 @@ def loop_bodies(hlo_text: str) -> list[dict]:
             if m and m.group(3) == "while":
                 body = re.search(r"body=%([\w.\-]+)", line).group(1)
                 by_scope = launches(comps, body, scopes)
+                total = launches_with_inner_loops(comps, body, scopes)
+                iterations, unknown = total.pop("<iteration>", 0), total.pop("<unknown trip count>", 0)
                 rows.append({"body": body, "in": parent, "launches": sum(by_scope.values()),
-                             "by_scope": dict(by_scope.most_common())})
+                             "by_scope": dict(by_scope.most_common()),
+                             "launches_with_inner_loops": sum(total.values()),
+                             "by_scope_with_inner_loops": dict(total.most_common()),
+                             "inner_loop_iterations": iterations, "inner_loops_of_unknown_trip_count": unknown})
     return rows
 
 
@@ -140,15 +172,21 @@ def main(argv: list[str] | None = None) -> dict:
     res = {"command": "python -m experiments.gpu_kernels " + " ".join(argv if argv is not None else sys.argv[1:]),
            "env": a.env, "method": a.method, "preset": a.preset, "runs": a.runs, "target": str(device),
            "spec": a.spec, "jax": jax.__version__,
-           "launches_per_step": step["launches"], "step_by_scope": step["by_scope"],
-           "bare_launches_per_block": block["launches"], "bare_by_scope": block["by_scope"],
-           "predicted_ratio_if_launch_bound": block["launches"] / step["launches"],
+           # inner loops (the rooms' physics substeps) run out by their trip counts
+           "launches_per_step": step["launches_with_inner_loops"],
+           "step_by_scope": step["by_scope_with_inner_loops"],
+           "launches_in_step_body": step["launches"],
+           "inner_loop_iterations_per_step": step["inner_loop_iterations"],
+           "bare_launches_per_block": block["launches_with_inner_loops"], "bare_by_scope": block["by_scope"],
+           "predicted_ratio_if_launch_bound": block["launches_with_inner_loops"] / step["launches_with_inner_loops"],
            "chunk_temp_mb": temp_mb,  # XLA's temporary buffers of the compiled chunk (all runs)
            "all_loops": {"full": full, "bare": bare}}
-    print(f"{a.env} {a.method} {a.preset}, {a.runs} run(s), target {device}: {step['launches']} launches per "
-          f"scan step, bare TQC {block['launches']} per block of {cfg.sac.utd} updates: ratio "
+    inner = (f" ({step['launches']} in its body, inner loops {step['inner_loop_iterations']} iterations)"
+             if step["inner_loop_iterations"] else "")
+    print(f"{a.env} {a.method} {a.preset}, {a.runs} run(s), target {device}: {res['launches_per_step']} launches per "
+          f"scan step{inner}, bare TQC {res['bare_launches_per_block']} per block of {cfg.sac.utd} updates: ratio "
           f"{res['predicted_ratio_if_launch_bound']:.3f} if launch-bound; chunk temporaries {temp_mb:.0f} MB")
-    print("  step by scope:", step["by_scope"])
+    print("  step by scope:", res["step_by_scope"])
     print("  bare by scope:", block["by_scope"])
     write_result(a.out, res)
     return res

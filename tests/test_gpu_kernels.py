@@ -42,6 +42,51 @@ def test_launches_per_loop_body_known_answer():
     assert rows[0]["by_scope"] == {"critic_update": 1, "copy": 1, "act": 1, "sample": 1}
 
 
+NESTED = """HloModule n
+
+%inner (p: (s32[], f32[4])) -> (s32[], f32[4]) {
+  %p = (s32[], f32[4]{0}) parameter(0)
+  %x = f32[4]{0} get-tuple-element(%p), index=1
+  %i = s32[] get-tuple-element(%p), index=0
+  %f1 = f32[4]{0} fusion(%x), kind=kLoop, calls=%fc1, metadata={op_name="jit(f)/while/body/env_step/while/body/add"}
+  %f2 = f32[4]{0} fusion(%f1), kind=kLoop, calls=%fc2, metadata={op_name="jit(f)/while/body/env_step/while/body/mul"}
+  ROOT %t = (s32[], f32[4]{0}) tuple(%i, %f2)
+}
+
+%cond (c: (s32[], f32[4])) -> pred[] {
+  %c = (s32[], f32[4]{0}) parameter(0)
+  ROOT %lt = pred[] fusion(%c), kind=kLoop, calls=%fc4, metadata={op_name="jit(f)/while/body/env_step/while/cond/lt"}
+}
+
+%outer (q: (s32[], f32[4])) -> (s32[], f32[4]) {
+  %q = (s32[], f32[4]{0}) parameter(0)
+  %w = (s32[], f32[4]{0}) while(%q), condition=%cond, body=%inner, backend_config={"known_trip_count":{"n":"9"}}
+  %y = f32[4]{0} get-tuple-element(%w), index=1
+  %g = f32[4]{0} fusion(%y), kind=kLoop, calls=%fc3, metadata={op_name="jit(f)/while/body/critic_update/neg"}
+  %j = s32[] get-tuple-element(%w), index=0
+  ROOT %t = (s32[], f32[4]{0}) tuple(%j, %g)
+}
+
+ENTRY %main (r: (s32[], f32[4])) -> (s32[], f32[4]) {
+  %r = (s32[], f32[4]{0}) parameter(0)
+  ROOT %o = (s32[], f32[4]{0}) while(%r), condition=%cond, body=%outer
+}
+"""
+
+
+def test_inner_loops_count_once_per_iteration_known_answer():
+    """A while inside the step (the rooms' physics substeps) runs its body and condition once per
+    iteration of its known trip count: 9 x (2 + 1) launches and 9 iterations, plus the outer body's own one."""
+    outer = next(r for r in gpu_kernels.loop_bodies(NESTED) if r["body"] == "outer")
+    assert outer["launches"] == 2 and outer["by_scope"] == {"critic_update": 1, "<while>": 1}
+    assert outer["launches_with_inner_loops"] == 1 + 9 * 3
+    assert outer["by_scope_with_inner_loops"] == {"env_step": 27, "critic_update": 1}
+    assert outer["inner_loop_iterations"] == 9 and outer["inner_loops_of_unknown_trip_count"] == 0
+    unknown = NESTED.replace(', backend_config={"known_trip_count":{"n":"9"}}', "")
+    outer = next(r for r in gpu_kernels.loop_bodies(unknown) if r["body"] == "outer")
+    assert outer["launches_with_inner_loops"] == 1 + 3 and outer["inner_loops_of_unknown_trip_count"] == 1
+
+
 def test_loop_bodies_of_a_compiled_scan():
     """On XLA CPU's own compiled HLO: the scan's while body is found and its work is counted."""
     def f(x):
