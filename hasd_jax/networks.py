@@ -1,7 +1,8 @@
-"""Flax modules: actor, TQC critic ensemble, phi encoder, reward ensemble, DIAYN discriminator.
+"""Flax modules: actor, TQC critic ensemble, phi encoder, reward ensemble, DIAYN discriminator, and
+the optimiser the training step gives them.
 
 Ensembles are one `nn.vmap`-ed module (parameters stacked on a leading axis), so N members cost one
-fused matmul per layer instead of N small ones.
+fused matmul per layer instead of N small ones; `flat_adam` does the same for the optimiser's leaves.
 """
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from typing import Callable, Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import optax
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -101,3 +103,11 @@ def phi_encoder(hidden: Sequence[int], z_dim: int) -> MLP:
 def discriminator(hidden: Sequence[int], out: int) -> MLP:
     """DIAYN's q(z | s'): logits over discrete skills (or a mean for continuous ones)."""
     return MLP(tuple(hidden), out)
+
+
+def flat_adam(lr: float) -> optax.GradientTransformation:
+    """Adam over the parameters raveled into one vector: the same update element for element, but one
+    kernel for all of a network's leaves, with no moment kept in a layout of its own. On an H100 it
+    cuts the Nav2D paper step from 311 to 289 kernel launches and the bare-TQC block from 227 to 204
+    (`experiments.gpu_kernels`, stop 31); at one run the step is launch-bound."""
+    return optax.flatten(optax.adam(lr))

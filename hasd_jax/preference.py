@@ -52,7 +52,7 @@ def make_reward(cfg, teacher: Callable) -> RewardModules:
     return RewardModules(
         net=networks.reward_ensemble(cfg.ensemble, cfg.hidden),
         train_net=networks.reward_ensemble(cfg.ensemble, cfg.hidden, per_member_inputs=True),
-        tx=optax.adam(cfg.lr),
+        tx=networks.flat_adam(cfg.lr),
         teacher=teacher,
         cfg=cfg,
     )

@@ -58,8 +58,26 @@ def _versions() -> dict:
     import flax
     import optax
 
-    return {"jax": jax.__version__, "flax": flax.__version__, "optax": optax.__version__,
-            "device": str(jax.devices()[0]), "backend": jax.default_backend()}
+    return {"hasd_jax": _code_version(), "jax": jax.__version__, "flax": flax.__version__,
+            "optax": optax.__version__, "device": str(jax.devices()[0]), "backend": jax.default_backend()}
+
+
+def _code_version() -> str:
+    """The package version and, in a git checkout, its commit: what a checkpoint's state layout
+    belongs to (a checkpoint restores only with the code that wrote its layout)."""
+    import importlib.metadata
+    import subprocess
+
+    try:
+        version = importlib.metadata.version("hasd-jax")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=os.path.dirname(__file__),
+                                capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"{version}+{commit}" if commit else version
 
 
 def group_path(out: str, cfg: TrainConfig, name: str) -> str:
@@ -177,6 +195,20 @@ def _refill(abstract: Any, payload: dict) -> Any:
     return jax.tree.unflatten(treedef, out)
 
 
+def _layout_difference(meta: dict, target: dict) -> str | None:
+    """The first leaf whose stored shape or dtype differs from what this code builds, said in words, or
+    None. Such a checkpoint is whole but from another state layout (e.g. stop 31 flattened the Adam
+    moments), which restoring would report only as an opaque orbax error."""
+    for k in sorted(target, key=int):
+        if k not in meta:
+            continue
+        got, want = tuple(getattr(meta[k], "shape", ())), tuple(target[k].shape)
+        got_dt, want_dt = str(getattr(meta[k], "dtype", target[k].dtype)), str(target[k].dtype)
+        if got != want or got_dt != want_dt:
+            return f"leaf {k}: stored {got_dt}{list(got)}, expected {want_dt}{list(want)}"
+    return None
+
+
 def save_checkpoint(group: str, step: int, states: Any) -> None:
     """Orbax writes to a temporary folder and renames it when complete, so a kill never leaves a
     partial checkpoint that looks finished."""
@@ -205,17 +237,25 @@ def restore_checkpoint(group: str, abstract: Any, fresh: Callable[[list[int]], l
         if step is None:
             mngr.close()
             return None
+        other_layout = None
         try:
             target = _nonempty(abstract)
-            stored = set(mngr.item_metadata(step).tree)
+            meta = mngr.item_metadata(step).tree
+            stored = set(meta)
             missing = [int(k) for k in target if k not in stored]
             if missing and min(missing) <= max(int(k) for k in stored):
                 raise ValueError(f"leaf {min(missing)} missing")
-            payload = mngr.restore(step, args=ocp.args.StandardRestore({k: target[k] for k in target if k in stored}))
+            other_layout = _layout_difference(meta, target)
+            if other_layout is None:
+                payload = mngr.restore(step, args=ocp.args.StandardRestore({k: target[k] for k in target if k in stored}))
         except Exception as e:
             raise ConfigError(f"broken checkpoint {group}/checkpoints/{step}: {type(e).__name__}") from None
         finally:
             mngr.close()
+    if other_layout is not None:
+        raise ConfigError(f"checkpoint {group}/checkpoints/{step} holds another layout of the training state than "
+                          f"this version of hasd-jax builds ({other_layout}): resume or evaluate it with the version "
+                          "that wrote it (config.json, versions.hasd_jax), or train the group again with --overwrite")
     if missing and fresh is not None:
         payload = {**payload, **{str(i): x for i, x in zip(missing, fresh(missing))}}
     return int(step), _refill(abstract, payload)

@@ -49,8 +49,8 @@ def make_sac(cfg, action_size: int) -> SACModules:
     return SACModules(
         actor=networks.Actor(tuple(cfg.hidden), action_size),
         critic=networks.critic_ensemble(cfg.n_critics, cfg.hidden, cfg.n_quantiles),
-        actor_tx=optax.adam(cfg.actor_lr),
-        critic_tx=optax.adam(cfg.critic_lr),
+        actor_tx=networks.flat_adam(cfg.actor_lr),
+        critic_tx=networks.flat_adam(cfg.critic_lr),
         alpha_tx=optax.adam(cfg.temperature_lr),
         target_entropy=-float(action_size),
         keep=cfg.n_critics * cfg.n_quantiles - cfg.drop_per_net * cfg.n_critics,

@@ -7,6 +7,7 @@ import sys
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -105,6 +106,21 @@ def test_broken_checkpoint_is_a_clear_error(tmp_path, monkeypatch):
             runner.evaluate_group(group)
         time.sleep(0.2)
     assert late == []
+
+
+def test_checkpoint_of_another_state_layout_is_a_clear_error(tmp_path):
+    """A whole checkpoint whose leaves have other shapes or dtypes than this code's state (written by
+    another version of hasd-jax) says so, naming the leaf, instead of an opaque orbax error; the
+    same layout restores exactly."""
+    states = {"params": jnp.arange(12.0).reshape(3, 4), "count": jnp.arange(2, dtype=jnp.int32)}
+    runner.save_checkpoint(str(tmp_path), 5, states)
+    step, back = runner.restore_checkpoint(str(tmp_path), states)
+    assert step == 5 and np.array_equal(back["params"], states["params"])
+    flat = {"params": jnp.zeros(12), "count": states["count"]}
+    with pytest.raises(ConfigError, match=r"another layout .*leaf \d: stored float32\[3, 4\], expected float32\[12\]"):
+        runner.restore_checkpoint(str(tmp_path), flat)
+    with pytest.raises(ConfigError, match=r"stored int32\[2\], expected float32\[2\]"):
+        runner.restore_checkpoint(str(tmp_path), {**states, "count": jnp.zeros(2)})
 
 
 BAD = [

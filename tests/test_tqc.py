@@ -160,3 +160,26 @@ def test_config_picks_the_quantile_loss_and_rejects_others():
         np.testing.assert_allclose(np.asarray(c), np.asarray(a), rtol=1e-4, atol=1e-6)
     with pytest.raises(ConfigError, match="quantile_loss"):
         make_config("nav2d", "hasd", "quick", **{"sac.quantile_loss": "exact"})
+
+
+def test_flat_adam_is_adam_element_for_element():
+    """The step's optimiser ravels a network's leaves into one vector (one kernel on a GPU instead of
+    one per leaf); its updates are Adam's on every leaf, over several steps of changing gradients."""
+    import optax
+
+    from hasd_jax import networks
+
+    k1, k2 = jax.random.split(jax.random.PRNGKey(0))
+    params = {"dense": {"kernel": jax.random.normal(k1, (3, 4)), "bias": jnp.zeros(4)},
+              "scale": jax.random.normal(k2, (2, 1, 5))}
+    flat, plain = networks.flat_adam(1e-2), optax.adam(1e-2)
+    pf, pp, sf, sp = params, params, flat.init(params), plain.init(params)
+    for i in range(5):
+        grads = jax.tree.map(lambda x: jnp.sin(x * (i + 1.0)) + 0.1 * i, pf)
+        uf, sf = flat.update(grads, sf, pf)
+        up, sp = plain.update(grads, sp, pp)
+        pf, pp = optax.apply_updates(pf, uf), optax.apply_updates(pp, up)
+    assert jax.tree.structure(pf) == jax.tree.structure(params)
+    for a, b in zip(jax.tree.leaves(pf), jax.tree.leaves(pp)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-7)
+    assert len(jax.tree.leaves(sf)) < len(jax.tree.leaves(sp))  # moments stored raveled

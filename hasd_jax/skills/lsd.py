@@ -40,7 +40,7 @@ def make_phi(cfg, obs_dim: int, mask: np.ndarray | None) -> PhiModules:
     index = tuple(range(obs_dim)) if mask is None else tuple(int(i) for i in np.flatnonzero(mask))
     return PhiModules(
         net=networks.phi_encoder(cfg.phi_hidden, cfg.z_dim),
-        tx=optax.adam(cfg.phi_lr),
+        tx=networks.flat_adam(cfg.phi_lr),
         lambda_tx=optax.adam(cfg.dual_lr),
         eps=cfg.dual_eps,
         index=index,
