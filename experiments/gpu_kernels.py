@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> dict:
            "step_by_scope": step["by_scope_with_inner_loops"],
            "launches_in_step_body": step["launches"],
            "inner_loop_iterations_per_step": step["inner_loop_iterations"],
-           "bare_launches_per_block": block["launches_with_inner_loops"], "bare_by_scope": block["by_scope"],
+           "bare_launches_per_block": block["launches_with_inner_loops"], "bare_by_scope": block["by_scope_with_inner_loops"],
            "predicted_ratio_if_launch_bound": block["launches_with_inner_loops"] / step["launches_with_inner_loops"],
            "chunk_temp_mb": temp_mb,  # XLA's temporary buffers of the compiled chunk (all runs)
            "all_loops": {"full": full, "bare": bare}}
@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> dict:
           f"scan step{inner}, bare TQC {res['bare_launches_per_block']} per block of {cfg.sac.utd} updates: ratio "
           f"{res['predicted_ratio_if_launch_bound']:.3f} if launch-bound; chunk temporaries {temp_mb:.0f} MB")
     print("  step by scope:", res["step_by_scope"])
-    print("  bare by scope:", block["by_scope"])
+    print("  bare by scope:", res["bare_by_scope"])
     write_result(a.out, res)
     return res
 
