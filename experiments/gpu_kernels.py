@@ -33,6 +33,11 @@ _INSTR = re.compile(r"^(?:ROOT )?%([\w.\-]+) = (\([^)]*\)|\S+)\s+([\w\-]+)\(")
 _TRIPS = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
 
 
+def _called(line: str, attr: str) -> str:
+    """The computation an instruction names in `attr` (to_apply, body, condition)."""
+    return re.search(attr + r"=%([\w.\-]+)", line).group(1)
+
+
 def computations(hlo_text: str) -> dict[str, list[str]]:
     """Computation name -> its instruction lines, from compiled HLO text."""
     comps, current = {}, None
@@ -60,7 +65,7 @@ def launches(comps: dict[str, list[str]], name: str, scopes: dict[str, str]) -> 
             continue
         instr, kind = m.group(1), m.group(3)
         if kind == "call":
-            out.update(launches(comps, re.search(r"to_apply=%([\w.\-]+)", line).group(1), scopes))
+            out.update(launches(comps, _called(line, "to_apply"), scopes))
         elif kind in ("while", "conditional"):
             out["<while>" if kind == "while" else "<cond>"] += 1
         else:
@@ -81,11 +86,12 @@ def launches_with_inner_loops(comps: dict[str, list[str]], name: str, scopes: di
             continue
         trips = _TRIPS.search(line)
         n = int(trips.group(1)) if trips else 1  # unknown: counted once, and said
-        inner = (launches_with_inner_loops(comps, re.search(r"body=%([\w.\-]+)", line).group(1), scopes)
-                 + launches(comps, re.search(r"condition=%([\w.\-]+)", line).group(1), scopes))
+        inner = (launches_with_inner_loops(comps, _called(line, "body"), scopes)
+                 + launches(comps, _called(line, "condition"), scopes))
         out.update({k: v * n for k, v in inner.items()})
         out["<iteration>"] += n
-        out["<unknown trip count>"] += 0 if trips else 1
+        if not trips:
+            out["<unknown trip count>"] += 1
     own = launches(comps, name, scopes)
     own.pop("<while>", None)
     out.update(own)
@@ -102,7 +108,7 @@ def loop_bodies(hlo_text: str) -> list[dict]:
         for line in lines:
             m = _INSTR.match(line)
             if m and m.group(3) == "while":
-                body = re.search(r"body=%([\w.\-]+)", line).group(1)
+                body = _called(line, "body")
                 by_scope = launches(comps, body, scopes)
                 total = launches_with_inner_loops(comps, body, scopes)
                 iterations, unknown = total.pop("<iteration>", 0), total.pop("<unknown trip count>", 0)

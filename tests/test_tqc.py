@@ -4,9 +4,11 @@ import itertools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
+import pytest
 
-from hasd_jax import tqc
-from hasd_jax.config import SACConfig
+from hasd_jax import networks, tqc
+from hasd_jax.config import ConfigError, SACConfig, make_config
 
 
 def test_truncated_target_hand_computation():
@@ -142,10 +144,6 @@ def test_fused_gradient_loss_equals_autodiff():
 def test_config_picks_the_quantile_loss_and_rejects_others():
     """`sac.quantile_loss="fused"` runs the fused-gradient loss in the critic step, with the same
     result as autodiff's; any other name is one clear config error."""
-    import pytest
-
-    from hasd_jax.config import ConfigError, make_config
-
     k = jax.random.split(jax.random.PRNGKey(4), 5)
     obs, nxt = jax.random.normal(k[0], (32, 4)), jax.random.normal(k[1], (32, 4))
     act, r = jax.random.uniform(k[2], (32, 2), minval=-1, maxval=1), jax.random.normal(k[3], (32,))
@@ -165,10 +163,6 @@ def test_config_picks_the_quantile_loss_and_rejects_others():
 def test_flat_adam_is_adam_element_for_element():
     """The step's optimiser ravels a network's leaves into one vector (one kernel on a GPU instead of
     one per leaf); its updates are Adam's on every leaf, over several steps of changing gradients."""
-    import optax
-
-    from hasd_jax import networks
-
     k1, k2 = jax.random.split(jax.random.PRNGKey(0))
     params = {"dense": {"kernel": jax.random.normal(k1, (3, 4)), "bias": jnp.zeros(4)},
               "scale": jax.random.normal(k2, (2, 1, 5))}
