@@ -124,6 +124,10 @@ class Nav2D(Env):
             info=info,
         )
 
+    def heading_action(self, theta: jax.Array) -> jax.Array:
+        """The action of a full-speed step towards `theta` (radians in [0, 2 pi)): the inverse of `move`'s map."""
+        return jnp.stack([theta / jnp.pi - 1.0, jnp.ones_like(theta)])
+
     def move(self, pos: jax.Array, action: jax.Array) -> tuple[jax.Array, jax.Array]:
         """The deterministic dynamics: (new position, 1.0 if the wall stopped the move)."""
         a = jnp.clip(action, -1.0, 1.0)

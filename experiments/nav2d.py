@@ -137,7 +137,8 @@ def _rows(res: dict[str, dict], tag: str, cfg, group: str) -> list[dict]:
     rows = []
     for name, m in res.items():
         base = {"tag": tag, "run": name, "method": cfg.method, "env": cfg.env, "seed": m["seed"], "steps": cfg.steps,
-                **{k: m[k] for k in REWARD_MODEL_KEYS + ("budget",) if k in m}}  # one reward model per run
+                **{k: m[k] for k in REWARD_MODEL_KEYS + ("budget",) if k in m},  # one reward model per run
+                **{k: v for k, v in m.items() if k.startswith("probe_") and not isinstance(v, dict)}}
         if "per_alpha" in m:
             for a, pm in m["per_alpha"].items():
                 rows.append({**base, "alpha": float(a), **_scalars(pm), "group": group})
@@ -343,6 +344,10 @@ def main(argv: list[str] | None = None) -> int:
         from experiments import downstream
 
         return downstream.main(argv, prog="experiments.nav2d")
+    if argv[:1] == ["nav2d_collapse"]:  # the causes of HaSD's skill collapse, one at a time
+        from experiments import nav2d_collapse
+
+        return nav2d_collapse.main(argv, prog="experiments.nav2d")
     if argv[:1] == ["nav2d_random_start_reward"]:  # the downstream's reward-model diagnosis
         from experiments import random_start_reward
 
@@ -352,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] and argv[0] in rooms.EXPERIMENTS:  # the MJX rooms' experiments (experiments/rooms.py)
         return rooms.main(argv)
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=EXPERIMENTS + ("nav2d_downstream", "nav2d_random_start_reward"))
+    p.add_argument("name", choices=EXPERIMENTS + ("nav2d_downstream", "nav2d_random_start_reward", "nav2d_collapse"))
     p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"),
                    help="smoke: CI-sized; quick: the CPU preset; fast / paper: those presets (a GPU)")
     p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")

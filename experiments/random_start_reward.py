@@ -130,8 +130,9 @@ def reward_diagnostics(group: str) -> list[dict]:
     for i, r in enumerate(runs):
         params = jax.tree.map(lambda x: x[i], states.reward.params)
         c = hazard_contrast(lambda x: preference.predict(trainer.rew_m, params, x), extra, jax.random.PRNGKey(0))
-        ceiling = start_blind_ceiling(jax.tree.map(lambda x: x[i], states.buf), jax.random.PRNGKey(1),
-                                      fcfg.segment, fcfg.recent_episodes)
+        buf = jax.tree.map(lambda x: x[i], states.buf)
+        ceiling = start_blind_ceiling(buf, jax.random.PRNGKey(1), fcfg.segment,
+                                      replay.window_episodes(buf, fcfg.query_window))
         out.append({"run": r["name"], "rpsi_accuracy": float(np.asarray(states.reward.accuracy)[i]), **c, **ceiling})
     return out
 

@@ -13,6 +13,7 @@ from typing import Any
 METHODS = ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl", "cdp")
 FEEDBACK_METHODS = ("hasd", "ahasd", "smerl_pbrl", "cdp")  # those with a reward model learned from preferences
 SELECTIONS = ("uniform", "disagreement", "entropy")
+REWARD_INPUTS = ("state_action", "next_state")
 PRESETS = ("quick", "paper", "fast")
 FAST_ENVS = 16  # envs per run in the `fast` preset
 AHASD_ALPHAS = (1.0, 0.5, 0.2, 0.1, 0.0)
@@ -39,6 +40,9 @@ class SACConfig:
     # entropy-temperature lr; None = actor_lr (the reference). Adam moves log(alpha) by about lr per
     # actor step, so with N envs per scan step the temperature anneals N x slower in env steps
     alpha_lr: float | None = None
+    # cleanRL's delayed update: after every `policy_delay` critic steps, `policy_delay` actor and temperature
+    # steps (its "compensate for the delay" loop), so both step as often as the critic; False: one of each
+    compensate_delay: bool = False
     learning_starts: int = 5000  # env steps of uniform random actions before any update
     # the quantile loss's gradient: "autodiff", or "fused" (tqc.quantile_huber_loss_fused: the same
     # gradient written out, which stores no pairwise tensor on GPU; untimed there, slower on CPU)
@@ -59,6 +63,9 @@ class SkillConfig:
     dual_eps: float = 1e-6
     dual_lr: float = 3e-4
     phi_updates: int = 1  # phi gradient steps per scan step
+    # k in HaSD's r = alpha * r_psi + k * r_DSD (the paper's equation has k = 1; k is alpha / k there, since the
+    # temperature auto-tunes): CSD-locomotion's --sac_scale_reward. A departure from the paper, off by default.
+    dsd_scale: float = 1.0
     diayn_skills: int = 0  # 0 = continuous z for DIAYN (Gaussian q), >0 = that many discrete skills
 
 
@@ -77,7 +84,13 @@ class FeedbackConfig:
     stop_accuracy: float = 0.97
     selection: str = "uniform"
     candidates: int = 10  # disagreement/entropy draw this many times `queries` candidates
-    recent_episodes: int = 100
+    # query candidates come from the newest episodes holding this many transitions (0: the whole buffer);
+    # BPref/PEBBLE draws from its last 100 episodes of 1000 steps, i.e. 100K transitions
+    query_window: int = 7_500
+    # what r_psi reads: "state_action" r_psi(s, a) as PEBBLE, or "next_state" r_psi(s') (a departure)
+    reward_input: str = "state_action"
+    # the policy's reward is the ensemble's mean - pessimism * its std (0: the mean, as PEBBLE; a departure)
+    pessimism: float = 0.0
     teacher: str = ""  # '' = the env's ground truth; 'human'; 'learned:<path>'; a teacher name
     skip_threshold: float = -math.inf  # skip a query when max segment return <= this
     equal_threshold: float = 0.0  # label 0.5 when |R1 - R2| < this
@@ -373,6 +386,13 @@ def validate(cfg: TrainConfig) -> None:
     _check(f.start >= 0, "feedback.start must be >= 0")
     _check(0.0 <= f.mistake <= 1.0, f"feedback.mistake must be in [0, 1], got {f.mistake}")
     _check(0.0 < f.myopic_gamma <= 1.0, "feedback.myopic_gamma must be in (0, 1]")
+    _check(isinstance(f.query_window, int) and not isinstance(f.query_window, bool) and f.query_window >= 0,
+           f"feedback.query_window must be an integer >= 0 (0 = the whole buffer), got {f.query_window!r}")
+    _check(f.reward_input in REWARD_INPUTS,
+           f"feedback.reward_input must be one of {', '.join(REWARD_INPUTS)}, got {f.reward_input!r}")
+    _check(f.pessimism >= 0, f"feedback.pessimism must be >= 0, got {f.pessimism}")
+    _check(k.dsd_scale > 0, f"skill.dsd_scale must be positive, got {k.dsd_scale}")
+    _check(isinstance(s.compensate_delay, bool), f"sac.compensate_delay must be true or false, got {s.compensate_delay!r}")
     _check(f.candidates >= 1 and f.ensemble >= 1 and f.batch_size >= 1 and f.max_epochs >= 1, "invalid feedback settings")
     if f.teacher and f.teacher != "human" and not f.teacher.startswith("learned:"):
         _check(f.teacher in teacher_names() or ":" in f.teacher,

@@ -34,8 +34,9 @@ def _lsd(parts: Parts, alpha: jax.Array) -> jax.Array:
 
 
 def _hasd(parts: Parts, alpha: jax.Array) -> jax.Array:
-    """r = alpha * r_psi(s, a) + (phi(s') - phi(s))^T z; alpha_eff is 0 before the first session."""
-    return alpha * parts["pref"] + parts["dsd"]
+    """r = alpha * r_psi(s, a) + k (phi(s') - phi(s))^T z; alpha_eff is 0 before the first session, and
+    k = skill.dsd_scale (1 in the paper)."""
+    return alpha * parts["pref"] + parts["dsd_scale"] * parts["dsd"]
 
 
 def _diayn(parts: Parts, alpha: jax.Array) -> jax.Array:

@@ -94,3 +94,54 @@ def _save(fig, path: str) -> None:
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
     os.replace(tmp, path)
+
+
+def probe_figure(path: str, rays: dict, r_psi: np.ndarray | None, dphi: np.ndarray, alpha: float,
+                 metrics: dict, title: str = "") -> None:
+    """The collapse probe (`hasd_jax.probe`): left, against the heading, alpha * R_psi shifted to start at
+    0 and the reach of R_DSD (|phi(s_T) - phi(s_0)| E|z|, the most a skill aligned with that ray earns), in
+    the same units, with hazard headings shaded and the headings alpha * R_psi + R_DSD picks ticked on the
+    rim: where R_psi's bumps outgrow the reach, skills leave their own heading for R_psi's peaks;
+    right, the distinct headings picked against alpha, with their share through hazards."""
+    from hasd_jax import probe
+
+    theta = np.asarray(rays["heading"])
+    hazard = np.asarray(rays["hazard_steps"]) > 0
+    z = probe.z_directions(dphi.shape[-1])
+    reach = np.linalg.norm(dphi, axis=-1) * np.linalg.norm(z[0])
+    fig = plt.figure(figsize=(9.0, 4.2))
+    ax = fig.add_subplot(1, 2, 1, projection="polar")
+    width = 2 * np.pi / len(theta)
+    curves = [("R_DSD reach", reach, "tab:green")]
+    if r_psi is not None:
+        scaled = alpha * np.asarray(r_psi)
+        curves.insert(0, (f"{alpha:g} R_psi - min", scaled - np.min(scaled), "tab:blue"))
+    top = max(float(np.max(v)) for _, v, _ in curves) or 1.0
+    ax.bar(theta[hazard], np.full(hazard.sum(), 1.1 * top), width=width, color="tab:red", alpha=0.2, lw=0,
+           label="through a hazard")
+    closed = np.r_[theta, theta[:1]]
+    for label, v, colour in curves:
+        ax.plot(closed, np.r_[v, v[:1]], color=colour, lw=1.4, label=f"{label} (range {np.ptp(v):.2f})")
+    picked = np.unique(probe.chosen_headings(r_psi, dphi, z, alpha))
+    ax.plot(theta[picked], np.full(len(picked), 1.15 * top), "k|", ms=9, mew=1.5, label="picked headings")
+    ax.set_ylim(0, 1.2 * top)
+    ax.set_yticklabels([])
+    ax.set_title(f"{title}\n{metrics['probe_headings']} headings picked at alpha={alpha:g}, "
+                 f"{100 * metrics['probe_hazard_share']:.0f}% through hazards", fontsize=9)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.06), fontsize=7, ncol=2, frameon=False)
+    per = metrics["probe_per_alpha"]
+    alphas = sorted(per, key=float)
+    ax2 = fig.add_subplot(1, 2, 2)
+    xs = np.arange(len(alphas))
+    ax2.plot(xs, [per[a]["headings"] for a in alphas], "o-", color="k")
+    ax2.set_xticks(xs, alphas, fontsize=8)
+    ax2.set_xlabel("alpha")
+    ax2.set_ylabel(f"distinct headings picked (of {len(theta)})")
+    ax2.set_ylim(0, len(theta) * 1.05)
+    ax3 = ax2.twinx()
+    ax3.plot(xs, [100 * per[a]["hazard_share"] for a in alphas], "s--", color="tab:red")
+    ax3.set_ylabel("share through hazards (%)", color="tab:red")
+    ax3.set_ylim(0, 105)
+    ax2.set_title("alpha * R_psi + R_DSD's best ray per z", fontsize=9)
+    fig.tight_layout()
+    _save(fig, path)

@@ -23,7 +23,7 @@ from hasd_jax import networks, replay
 
 @struct.dataclass
 class PrefData:
-    seg: jax.Array  # (Q, 2, L, in_dim): concat(obs, action) of both segments
+    seg: jax.Array  # (Q, 2, L, in_dim): `reward_input` of both segments
     label: jax.Array  # (Q,): probability that segment 2 is preferred (0, 0.5 or 1)
     valid: jax.Array  # (Q,) bool: asked and not skipped
     count: jax.Array  # int32: queries asked so far (skipped ones count against the budget)
@@ -73,8 +73,32 @@ def init_reward(m: RewardModules, key: jax.Array, in_dim: int) -> RewardState:
 
 
 def predict(m: RewardModules, params, x: jax.Array) -> jax.Array:
-    """r_psi(s, a): the ensemble mean, for x = concat(obs, action) of any leading shape."""
+    """r_psi: the ensemble mean, for x = `reward_input(...)` of any leading shape."""
     return jnp.mean(m.net.apply(params, x)[..., 0], axis=0)
+
+
+def policy_reward(m: RewardModules, params, x: jax.Array) -> jax.Array:
+    """The r_psi the policy is trained on: the ensemble mean, less `pessimism` times the members' std."""
+    members = m.net.apply(params, x)[..., 0]
+    r = jnp.mean(members, axis=0)
+    if m.cfg.pessimism:
+        r = r - m.cfg.pessimism * jnp.std(members, axis=0)
+    return r
+
+
+def input_dim(cfg, obs_dim: int, act_dim: int) -> int:
+    """Width of r_psi's input under `cfg.reward_input`."""
+    return obs_dim + act_dim if cfg.reward_input == "state_action" else obs_dim
+
+
+def reward_input(cfg, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
+    """What r_psi reads of a transition: concat(s, a) (PEBBLE) or s' alone (`reward_input="next_state"`)."""
+    return jnp.concatenate([obs, action], -1) if cfg.reward_input == "state_action" else next_obs
+
+
+def segment_input(cfg, segs: dict) -> jax.Array:
+    """`reward_input` of sampled segments (`replay.sample_segments`)."""
+    return reward_input(cfg, segs["obs"], segs["action"], segs["next_obs"])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -211,8 +235,8 @@ def pair_agreement(m: RewardModules, params, buf: replay.Replay, key: jax.Array,
     The train accuracy only says that r_psi fits the labels it was given; this says whether it ranks
     unseen behaviour the way the preference does.
     """
-    segs = replay.sample_segments(buf, key, 2 * pairs, m.cfg.segment, m.cfg.recent_episodes)
-    pred = jnp.sum(predict(m, params, jnp.concatenate([segs["obs"], segs["action"]], -1)), -1)
+    segs = replay.sample_segments(buf, key, 2 * pairs, m.cfg.segment, replay.window_episodes(buf, m.cfg.query_window))
+    pred = jnp.sum(predict(m, params, segment_input(m.cfg, segs)), -1)
     return ranking_agreement(pred, jnp.sum(teacher(segs["feats"]), -1))
 
 
@@ -235,7 +259,7 @@ def propose_queries(m: RewardModules, s: RewardState, buf: replay.Replay, key: j
                     queries: jax.Array | None = None):
     """Candidate pairs from the buffer, narrowed to `cfg.queries` by the selection rule.
 
-    Returns x (Q, 2, L, in) = concat(obs, action) of both segments and their teacher features. With
+    Returns x (Q, 2, L, in) = `reward_input` of both segments and their teacher features. With
     `queries` (a run asking fewer) the first `queries` rows are the pairs a run of its own would ask:
     segments are drawn i.i.d. and prefix-stable, and pair i is segments (i, pool + i) as in that
     run's draw of 2 x pool segments; the other rows are not to be asked (`add_labels`).
@@ -244,10 +268,10 @@ def propose_queries(m: RewardModules, s: RewardState, buf: replay.Replay, key: j
     k_seg, k_sel = jax.random.split(key)
     n_cand = pool_size(cfg, cfg.queries)
     pool = n_cand if queries is None else pool_size(cfg, queries)
-    segs = replay.sample_segments(buf, k_seg, 2 * n_cand, cfg.segment, cfg.recent_episodes)
+    segs = replay.sample_segments(buf, k_seg, 2 * n_cand, cfg.segment, replay.window_episodes(buf, cfg.query_window))
     second = jnp.arange(n_cand) + pool  # < 2N since pool <= N
     pair = lambda v: jnp.stack([v[:n_cand], v[second]], 1)  # noqa: E731  (2N, ...) -> (N, 2, ...)
-    x = pair(jnp.concatenate([segs["obs"], segs["action"]], -1))  # (N, 2, L, in)
+    x = pair(segment_input(cfg, segs))  # (N, 2, L, in)
     idx = select_queries(m, s.params, k_sel, x, s.sessions == 0, queries)
     feats = jax.tree.map(lambda v: pair(v)[idx], segs["feats"])
     return x[idx], feats

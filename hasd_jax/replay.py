@@ -142,6 +142,13 @@ def complete_mask(buf: Replay) -> jax.Array:
     return age < num_complete(buf)
 
 
+def window_episodes(buf: Replay, transitions: int) -> int:
+    """The newest episodes that hold `transitions` transitions (at least one; 0: the whole buffer)."""
+    if transitions <= 0:
+        return buf.capacity
+    return max(1, min(buf.capacity, -(-transitions // buf.horizon)))
+
+
 def sample_segments(buf: Replay, key: jax.Array, num: int, length: int, recent: int) -> Dict[str, jax.Array]:
     """`num` segments of `length` steps, each inside one of the `recent` newest completed episodes.
 
@@ -155,6 +162,7 @@ def sample_segments(buf: Replay, key: jax.Array, num: int, length: int, recent: 
     t = u[:, None] + jnp.arange(length)[None, :]
     return {
         "obs": buf.obs[ep, t],
+        "next_obs": buf.obs[ep, t + 1],
         "action": buf.action[ep, t],
         "feats": {k: v[ep, t] for k, v in buf.feats.items()},
         "episode": ep[:, 0],

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hasd_jax import evaluate, plots, preference, sharding
+from hasd_jax import evaluate, plots, preference, probe, sharding
 from hasd_jax.config import CDPConfig, ConfigError, FeedbackConfig, SACConfig, SkillConfig, TrainConfig, validate
 from hasd_jax.methods import get_method
 from hasd_jax.train import RunInputs, Trainer, make_trainer, run_inputs, run_table, summarise
@@ -547,6 +547,32 @@ def _reward_agreement(trainer: Trainer, states: Any, runs: int) -> dict[str, np.
     return {k: np.where(sessions > 0, np.asarray(sharding.to_host(v)), np.nan) for k, v in out.items()}
 
 
+def _probe_alpha(trainer: Trainer, run: dict) -> float:
+    """The alpha a run's probe headline uses: HaSD's own; alpha-HaSD's at the paper's HaSD alpha (its
+    whole set is in probe_per_alpha); 0 for methods whose reward is not alpha * r_psi + r_DSD."""
+    if trainer.cfg.method == "hasd":
+        return float(run["alpha"])
+    return probe.AHASD_ALPHA if trainer.method.alpha_input else 0.0
+
+
+def _probe_runs(trainer: Trainer, states: Any, runs: list[dict]) -> tuple[dict, list[tuple[dict, Any, Any]]] | None:
+    """The probe's rays and, per run, (metrics, R_psi, phi(s_T) - phi(s_0)) (`hasd_jax.probe`), or None
+    where it does not apply: a method without phi, or an env without straight rays."""
+    if not trainer.uses_phi or not probe.probe_supported(trainer.env):
+        return None
+    rays = probe.cast_rays(trainer.env)
+    phi = sharding.to_host(states.phi.params)
+    reward = sharding.to_host(states.reward.params) if trainer.method.reward_model else None
+    alphas = tuple(trainer.cfg.alpha_set) if trainer.method.alpha_input else ()
+    out = []
+    for i, r in enumerate(runs):
+        pick = lambda tree: jax.tree.map(lambda x: x[i], tree)  # noqa: E731
+        r_psi, dphi = probe.ray_returns(trainer, None if reward is None else pick(reward), pick(phi), rays)
+        alpha = _probe_alpha(trainer, r)
+        out.append((probe.probe_metrics(rays, r_psi, dphi, alpha, probe.SWEEP_ALPHAS + alphas), r_psi, dphi))
+    return rays, out
+
+
 def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = None,
                    alphas: tuple[float, ...] | None = None, devices: int | None = None,
                    sample_actions: bool = False) -> dict[str, dict]:
@@ -570,6 +596,7 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
             raise ConfigError(f"no checkpoint in {group}/checkpoints to evaluate")
         trained_steps, states = restored  # a run cut short is evaluated at its last checkpoint
     agreement = _reward_agreement(trainer, states, len(runs))
+    probed = None if sample_actions else _probe_runs(trainer, states, runs)  # collective where sharded
     actors = _host_actors(states)
     if actors is None:
         return {}
@@ -594,6 +621,11 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         if alphas is not None:
             metrics["per_alpha"] = {f"{a:g}": evaluate.metrics_from_rollouts(p, trainer.env.room) for a, p in parts}
         metrics.update({k: float(v[i]) for k, v in agreement.items()})
+        if probed is not None:
+            rays, (probe_metrics, r_psi, dphi) = probed[0], probed[1][i]
+            metrics.update(probe_metrics)
+            plots.probe_figure(os.path.join(run_dir, "plots", "probe.png"), rays, r_psi, dphi,
+                               probe_metrics["probe_alpha"], probe_metrics, title=f"{cfg.method} {r['name']}")
         metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], "alpha": r["alpha"],
                         **({"budget": r["budget"]} if "budget" in r else {}),
                         "steps": int(trained_steps), "configured_steps": cfg.steps})

@@ -42,6 +42,8 @@ class SACModules:
     gamma: float = struct.field(pytree_node=False)
     tau: float = struct.field(pytree_node=False)
     fused_loss: bool = struct.field(pytree_node=False, default=False)  # quantile_huber_loss_fused
+    # cleanRL's delayed update: `policy_delay` actor + temperature steps after each `policy_delay` critic steps
+    compensate_delay: bool = struct.field(pytree_node=False, default=False)
 
 
 def make_sac(cfg, action_size: int) -> SACModules:
@@ -57,6 +59,7 @@ def make_sac(cfg, action_size: int) -> SACModules:
         gamma=cfg.gamma,
         tau=cfg.tau,
         fused_loss=cfg.quantile_loss == "fused",
+        compensate_delay=cfg.compensate_delay,
     )
 
 
@@ -218,7 +221,8 @@ MAX_UNROLLED_GROUPS = 4
 
 def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, key: jax.Array,
                  policy_delay: int) -> tuple[SACState, dict]:
-    """`utd` critic steps, with an actor + temperature step after every `policy_delay`-th.
+    """`utd` critic steps, with an actor + temperature step after every `policy_delay`-th (with
+    `m.compensate_delay`, `policy_delay` of them, one on each of the group's batches, as cleanRL does).
 
     batch: obs / action / next_obs with a leading (utd, B) shape; rewards (utd, B). Up to
     `MAX_UNROLLED_GROUPS` groups of `policy_delay` critic steps are unrolled in Python (paper
@@ -227,12 +231,13 @@ def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, ke
     """
     utd = rewards.shape[0]
     groups = utd // policy_delay
+    actor_steps = policy_delay if m.compensate_delay else 1
 
     def split(x):
         return x.reshape((groups, policy_delay) + x.shape[1:])
 
     xs = ({k: split(batch[k]) for k in ("obs", "action", "next_obs", "discount") if k in batch}, split(rewards),
-          jax.random.split(key, groups * (policy_delay + 1)).reshape(groups, policy_delay + 1, -1))
+          jax.random.split(key, groups * (policy_delay + actor_steps)).reshape(groups, policy_delay + actor_steps, -1))
 
     def group(s, x):
         b, r, k = x
@@ -242,7 +247,14 @@ def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, ke
             disc = b["discount"][i] if "discount" in b else m.gamma * jnp.ones_like(r[i])
             s, closs = critic_update(m, s, b["obs"][i], b["action"][i], r[i], b["next_obs"][i], disc, k[i])
             closses.append(closs)
-        s, (aloss, entropy) = actor_update(m, s, b["obs"][-1], k[-1])
+        if actor_steps == 1:
+            s, (aloss, entropy) = actor_update(m, s, b["obs"][-1], k[-1])
+        else:
+            outs = []
+            for j in range(actor_steps):
+                s, out = actor_update(m, s, b["obs"][j], k[policy_delay + j])
+                outs.append(out)
+            aloss, entropy = (jnp.mean(jnp.stack(v)) for v in zip(*outs))
         return s, {"critic_loss": jnp.mean(jnp.stack(closses)), "actor_loss": aloss, "entropy": entropy}
 
     if groups <= MAX_UNROLLED_GROUPS:

@@ -133,7 +133,8 @@ class Trainer:
         buf = replay.start_episodes(buf, env_state.obs, z, alpha)
         sac = tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, cfg.sac.init_log_alpha)
         phi = lsd.init_phi(self.phi_m, k_phi, cfg.skill.dual_lambda0)
-        reward = (preference.init_reward(self.rew_m, k_rew, self.obs_dim + self.act_dim)
+        reward = (preference.init_reward(self.rew_m, k_rew,
+                                         preference.input_dim(cfg.feedback, self.obs_dim, self.act_dim))
                   if self.method.reward_model else None)
         disc = diayn.init_disc(self.phi_m, jax.random.fold_in(k_phi, 1)) if self.uses_disc else None
         vq = cdp.init_vq(self.vq_m, jax.random.fold_in(k_phi, 2)) if self.method.goals else None
@@ -144,9 +145,9 @@ class Trainer:
                         cdp=vq, run_queries=jnp.asarray(run.queries, jnp.int32), pref=pref)
 
     def episode_r_psi(self, reward_params, buf: replay.Replay, slot: jax.Array) -> jax.Array:
-        """(T,) r_psi(s_t, a_t) of the episode in `slot`."""
-        x = jnp.concatenate([buf.obs[slot, :-1], buf.action[slot]], -1)
-        return preference.predict(self.rew_m, reward_params, x)
+        """(T,) the policy's r_psi of each transition of the episode in `slot`."""
+        x = preference.reward_input(self.cfg.feedback, buf.obs[slot, :-1], buf.action[slot], buf.obs[slot, 1:])
+        return preference.policy_reward(self.rew_m, reward_params, x)
 
     def relabel(self, reward_params, buf: replay.Replay) -> jax.Array:
         """(C, T) r_psi of every stored transition, 64 episodes at a time."""
@@ -171,6 +172,7 @@ class Trainer:
         if self.uses_phi:
             parts["dsd"] = lsd.skill_reward(self.phi_m, rs.phi.params, flat(batch["obs"]), flat(batch["next_obs"]),
                                             flat(batch["z"])).reshape(shape)
+            parts["dsd_scale"] = jnp.asarray(self.cfg.skill.dsd_scale, jnp.float32)
         if self.method.reward_model:
             parts["pref"] = rs.pref[batch["slot"], batch["t"]]
         if self.uses_disc:

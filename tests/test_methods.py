@@ -13,10 +13,13 @@ from hasd_jax.skills import diayn, lsd
 def test_compositions_known_answers():
     parts = {"dsd": jnp.array([1.0, 2.0]), "pref": jnp.array([0.5, -0.5]), "gt": jnp.array([3.0, 4.0]),
              "ep_return": jnp.array([10.0, 5.0]), "pred_return": jnp.array([1.0, 9.0]), "bonus": jnp.array([1.0, 2.0]),
-             "weight": jnp.asarray(10.0), "threshold": jnp.asarray(8.0), "diayn": jnp.array([0.1, 0.2])}
+             "weight": jnp.asarray(10.0), "threshold": jnp.asarray(8.0), "diayn": jnp.array([0.1, 0.2]),
+             "dsd_scale": jnp.asarray(1.0)}
     a = jnp.array([0.2, 0.2])
     np.testing.assert_allclose(get_method("lsd").compose(parts, a), [1.0, 2.0])
     np.testing.assert_allclose(get_method("hasd").compose(parts, a), [1.1, 1.9])
+    # skill.dsd_scale = k scales r_DSD only: alpha * r_psi + k * r_DSD
+    np.testing.assert_allclose(get_method("hasd").compose({**parts, "dsd_scale": jnp.asarray(10.0)}, a), [10.1, 19.9])
     np.testing.assert_allclose(get_method("diayn").compose(parts, a), [0.1, 0.2])
     # SMERL: bonus only on the episode whose true return clears R* - eps
     np.testing.assert_allclose(get_method("smerl").compose(parts, a), [3.0 + 10.0, 4.0])

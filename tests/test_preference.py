@@ -83,7 +83,7 @@ def test_pair_agreement_known_answers():
         def apply(self, w, x):
             return (w * x[..., :1])[None]
 
-    m = SimpleNamespace(net=Linear(), cfg=FeedbackConfig(segment=5, recent_episodes=100))
+    m = SimpleNamespace(net=Linear(), cfg=FeedbackConfig(segment=5, query_window=0))
     teacher = lambda f: f["v"]  # noqa: E731
     up = preference.pair_agreement(m, 1.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
     down = preference.pair_agreement(m, -1.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)

@@ -1,0 +1,178 @@
+"""Why HaSD's Nav2D skills collapse, one cause at a time: `python -m experiments.nav2d nav2d_collapse`.
+
+Each variant is one HaSD group with alpha 0 and the paper's 0.2 over the same seeds, so every row has
+its own alpha = 0 control (LSD's reach under the same settings, its reward model trained but unused).
+Every run is evaluated with the collapse probe (`hasd_jax.probe`). Writes results/nav2d_collapse/<tag>/:
+metrics.csv (one row per run), ablation.csv and ablation.md (per variant and alpha: the mean over seeds
+and its range), figure.png (the alpha = 0.2 skills of the first seed per variant), probes.png (their
+probes) and command.txt.
+
+Variants (`--variants`, comma-separated; default all): see VARIANTS; `a+b` combines two. Scales: `smoke` (CI), `quick` (the
+CPU preset), `testbed` (the quick preset with the paper's updates per env step, where the collapse shows
+on a CPU) and `paper` (a GPU).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Any, Callable
+
+import numpy as np
+
+from experiments import nav2d
+from hasd_jax import plots
+from hasd_jax.cli import parse_numbers
+from hasd_jax.config import ConfigError, TrainConfig
+
+NAME = "nav2d_collapse"
+
+Overrides = Callable[[TrainConfig], dict[str, Any]]
+
+
+def _temperature(cfg: TrainConfig) -> dict[str, Any]:
+    """cleanRL's schedule (sac_continuous_action.py): the temperature's Adam at the critic's lr
+    (`q_lr`), and with the delayed update compensated, one temperature and one actor step per critic step."""
+    return {"sac.alpha_lr": cfg.sac.critic_lr, "sac.compensate_delay": True}
+
+
+# name -> (what it changes, overrides given the variant's base config)
+VARIANTS: dict[str, tuple[str, Overrides]] = {
+    "preset": ("the preset as it is", lambda cfg: {}),
+    "window_100k": ("queries from the newest 100K transitions (BPref's 100 episodes x 1000 steps)",
+                    lambda cfg: {"feedback.query_window": 100_000}),
+    "window_all": ("queries from the whole buffer", lambda cfg: {"feedback.query_window": 0}),
+    "temperature": ("cleanRL's temperature schedule: critic lr, a step per critic step", _temperature),
+    "dsd_scale_5": ("r = alpha r_psi + 5 r_DSD (alpha / 5 in the paper's equation)",
+                    lambda cfg: {"skill.dsd_scale": 5.0}),
+    "next_state": ("r_psi(s') in place of r_psi(s, a)", lambda cfg: {"feedback.reward_input": "next_state"}),
+    "pessimism": ("the policy's r_psi = ensemble mean - 1 std", lambda cfg: {"feedback.pessimism": 1.0}),
+    "disagreement": ("queries picked by ensemble disagreement (BPref)",
+                     lambda cfg: {"feedback.selection": "disagreement"}),
+    "equal_labels": ("the teacher labels pairs within 1.0 of each other 'equal' (BPref's eps_equal)",
+                     lambda cfg: {"feedback.equal_threshold": 1.0}),
+}
+
+# The quick preset with the paper's updates and entropy temperature per env step: 4 envs with UTD 4 (one
+# critic step per env step, against the quick preset's 0.25) and the temperature from 1 (log 0) with a
+# lr that moves it as far per env step as the paper preset's 1e-4 per actor step at 2 actor steps per
+# env step does (here 0.5 actor steps per env step: 4e-4). The quick preset starts it at 0.01, so its
+# skills form before the first feedback session; the paper's do not.
+TESTBED = {"num_envs": 4, "sac.utd": 4, "sac.init_log_alpha": 0.0, "sac.alpha_lr": 4e-4}
+
+# columns of ablation.csv: mean and range over seeds
+SUMMARY_KEYS = ("coverage", "hazard_rate", "skills_in_hazard", "alignment_norm", "rpsi_pair_agreement",
+                "probe_headings", "probe_hazard_share", "probe_rpsi_safe_range", "probe_rpsi_hazard_gap",
+                "probe_dsd_range")
+
+
+def variant_config(scale: str, seeds: int, steps: int | None, alphas: tuple[float, ...], variant: str,
+                   extra: dict[str, Any] | None = None) -> TrainConfig:
+    """The HaSD group of one variant (`a+b`: both) at a scale (`extra`: overrides for every variant)."""
+    preset = "quick" if scale == "testbed" else scale
+    base = {**(TESTBED if scale == "testbed" else {}), **(extra or {})}
+    cfg = nav2d.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **base)
+    changes = {k: v for part in variant.split("+") for k, v in VARIANTS[part][1](cfg).items()}
+    return nav2d.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **{**base, **changes})
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """Per (variant, alpha): the mean of SUMMARY_KEYS over seeds, and their min and max."""
+    out = []
+    for variant, alpha in dict.fromkeys((r["variant"], r["alpha"]) for r in rows):
+        mine = [r for r in rows if (r["variant"], r["alpha"]) == (variant, alpha)]
+        row: dict[str, Any] = {"variant": variant, "alpha": alpha, "seeds": len(mine)}
+        for k in SUMMARY_KEYS:
+            v = np.asarray([float(r[k]) for r in mine if r.get(k) not in (None, "")], np.float64)
+            if len(v):
+                row.update({k: float(v.mean()), f"{k}_min": float(v.min()), f"{k}_max": float(v.max())})
+        out.append(row)
+    return out
+
+
+def markdown_table(summary: list[dict]) -> str:
+    """ablation.md: one line per variant and alpha, means over seeds with their range."""
+    cols = [("coverage", "coverage (bins)", "{:.0f}"), ("hazard_rate", "hazard rate", "{:.3f}"),
+            ("alignment_norm", "alignment", "{:.3f}"), ("probe_headings", "probe headings", "{:.0f}"),
+            ("probe_hazard_share", "through hazards", "{:.0%}"),
+            ("probe_rpsi_safe_range", "R_psi safe range", "{:.2f}"), ("probe_rpsi_hazard_gap", "R_psi hazard gap", "{:.2f}"),
+            ("rpsi_pair_agreement", "pair agreement", "{:.2f}")]
+    lines = ["| variant | alpha | " + " | ".join(c[1] for c in cols) + " |",
+             "|---|---|" + "---|" * len(cols)]
+    for r in summary:
+        cells = []
+        for key, _, fmt in cols:
+            if key not in r:
+                cells.append("")
+                continue
+            mean, lo, hi = (fmt.format(r[key]), fmt.format(r[f"{key}_min"]), fmt.format(r[f"{key}_max"]))
+            cells.append(mean if r["seeds"] == 1 or lo == hi else f"{mean} ({lo}–{hi})")
+        lines.append(f"| {r['variant']} | {r['alpha']:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | None = None,
+               variants: tuple[str, ...] = tuple(VARIANTS), alphas: tuple[float, ...] = (0.0, 0.2),
+               extra: dict[str, Any] | None = None, stored_evals: bool = False) -> list[dict]:
+    out = os.path.join(runs, "experiments", scale)
+    rows: list[dict] = []
+    for v in variants:
+        cfg = variant_config(scale, seeds, steps, alphas, v, extra)
+        tag = f"collapse_{v}"
+        got = (nav2d.stored_eval if stored_evals else nav2d.train_eval)(out, tag, cfg)
+        rows += [dict(r, variant=v) for r in got]
+    nav2d.write_csv(os.path.join(results, "metrics.csv"), rows)
+    summary = summarise(rows)
+    nav2d.write_csv(os.path.join(results, "ablation.csv"), summary)
+    with open(os.path.join(results, "ablation.md"), "w") as f:
+        f.write(markdown_table(summary))
+    shown = max(alphas)
+    first = [next(r for r in rows if r["variant"] == v and r["alpha"] == shown) for v in variants]
+    for r in first:
+        r["panel"] = f"{r['variant']} alpha={shown:g}"
+    nav2d.skills_panels(os.path.join(results, "figure.png"), first, "panel")
+    probes = [os.path.join(r["group"], r["run"], "plots", "probe.png") for r in first]
+    if all(os.path.isfile(p) for p in probes):
+        plots.image_grid(os.path.join(results, "probes.png"), probes, [r["variant"] for r in first])
+    return rows
+
+
+def main(argv: list[str] | None = None, prog: str = "experiments.nav2d") -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", choices=(NAME,))
+    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "testbed", "paper"))
+    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick, testbed, paper)")
+    p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {','.join(VARIANTS)}")
+    p.add_argument("--alphas", default="0,0.2")
+    p.add_argument("--set", nargs="*", default=[], help="overrides for every variant: feedback.query_window=0 ...")
+    p.add_argument("--results", default=None)
+    p.add_argument("--runs", default="runs")
+    p.add_argument("--stored-evals", action="store_true", help="read stored evaluations, never train")
+    a = p.parse_args(argv)
+    variants = tuple(v.strip() for v in a.variants.split(",") if v.strip())
+    bad = [v for v in variants if any(part not in VARIANTS for part in v.split("+"))]
+    if bad or not variants:
+        p.error(f"--variants must name some of {','.join(VARIANTS)}, got {a.variants!r}")
+    from hasd_jax.cli import parse_overrides
+
+    try:
+        alphas = parse_numbers(a.alphas, "--alphas")
+        extra = parse_overrides(tuple(a.set))
+    except ConfigError as e:
+        p.error(str(e))
+    if a.seeds is None:
+        a.seeds = 1 if a.scale == "smoke" else 2
+    seeds, results = nav2d.prepare_results(p, a, prog, argv)
+    try:
+        experiment(a.scale, seeds, results, a.runs, a.steps, variants, alphas, extra, a.stored_evals)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {results}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
