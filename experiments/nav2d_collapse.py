@@ -51,6 +51,8 @@ VARIANTS: dict[str, tuple[str, Overrides]] = {
                      lambda cfg: {"feedback.selection": "disagreement"}),
     "equal_labels": ("the teacher labels pairs within 1.0 of each other 'equal' (BPref's eps_equal)",
                      lambda cfg: {"feedback.equal_threshold": 1.0}),
+    "rational_teacher": ("BPref's rational teacher, beta = 1: P[sigma2] = sigmoid(R2 - R1)",
+                         lambda cfg: {"feedback.teacher_beta": 1.0}),
 }
 
 # The quick preset with the paper's updates and entropy temperature per env step: 4 envs with UTD 4 (one

@@ -95,6 +95,10 @@ class FeedbackConfig:
     skip_threshold: float = -math.inf  # skip a query when max segment return <= this
     equal_threshold: float = 0.0  # label 0.5 when |R1 - R2| < this
     mistake: float = 0.0  # flip probability
+    # BPref's Bradley-Terry rational teacher: sigma2 is preferred with probability sigmoid(beta (R2 - R1))
+    # (inf: always the higher return, BPref's oracle). A finite beta makes near-ties coin flips, so r_psi
+    # learns no preference between what the teacher barely tells apart, and r_psi ~ beta * r_true.
+    teacher_beta: float = math.inf
     myopic_gamma: float = 1.0  # step weight gamma^(seg - 1 - t)
 
     @property
@@ -385,6 +389,7 @@ def validate(cfg: TrainConfig) -> None:
     _check(f.segment > 0 and f.queries > 0 and f.sessions > 0 and f.frequency > 0, "feedback sizes must be positive")
     _check(f.start >= 0, "feedback.start must be >= 0")
     _check(0.0 <= f.mistake <= 1.0, f"feedback.mistake must be in [0, 1], got {f.mistake}")
+    _check(f.teacher_beta > 0, f"feedback.teacher_beta must be > 0 (inf: the deterministic teacher), got {f.teacher_beta}")
     _check(0.0 < f.myopic_gamma <= 1.0, "feedback.myopic_gamma must be in (0, 1]")
     _check(isinstance(f.query_window, int) and not isinstance(f.query_window, bool) and f.query_window >= 0,
            f"feedback.query_window must be an integer >= 0 (0 = the whole buffer), got {f.query_window!r}")

@@ -11,6 +11,7 @@ and then draws, selects and stores exactly what a run of its own with that many 
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 import jax
@@ -131,8 +132,14 @@ def teacher_returns(m: RewardModules, feats: dict) -> jax.Array:
 
 
 def teacher_labels(key: jax.Array, ret1: jax.Array, ret2: jax.Array, cfg) -> tuple[jax.Array, jax.Array]:
-    """BPref's scripted teacher: label = 1[R1 < R2] (ties go to sigma1), with skip, equal, mistake."""
-    label = (ret1 < ret2).astype(jnp.float32)
+    """BPref's scripted teacher: label = 1[R1 < R2] (ties go to sigma1), or with a finite `teacher_beta`
+    a draw of Bernoulli(sigmoid(beta (R2 - R1))) (its rational teacher); then skip, equal, mistake."""
+    if math.isinf(cfg.teacher_beta):
+        label = (ret1 < ret2).astype(jnp.float32)
+    else:
+        key, k_draw = jax.random.split(key)
+        p2 = jax.nn.sigmoid(cfg.teacher_beta * (ret2 - ret1))
+        label = (jax.random.uniform(k_draw, p2.shape) < p2).astype(jnp.float32)
     flip = jax.random.uniform(key, label.shape) < cfg.mistake
     label = jnp.where(flip, 1.0 - label, label)
     label = jnp.where(jnp.abs(ret1 - ret2) < cfg.equal_threshold, 0.5, label)

@@ -61,6 +61,16 @@ def test_mistake_rate():
     assert abs(float(1 - jnp.mean(label)) - 0.2) < 0.015
 
 
+def test_rational_teacher_prefers_with_the_bradley_terry_probability():
+    """teacher_beta: sigma2 is preferred with probability sigmoid(beta (R2 - R1)); near-ties are coin flips."""
+    cfg = dataclasses.replace(FeedbackConfig(), teacher_beta=2.0)
+    n = 20_000
+    for gap in (0.0, 0.5, 3.0):
+        label, valid = teacher_labels(jax.random.PRNGKey(2), jnp.zeros(n), jnp.full(n, gap), cfg)
+        assert set(np.unique(np.asarray(label))) <= {0.0, 1.0} and bool(jnp.all(valid))
+        assert float(jnp.mean(label)) == pytest.approx(1 / (1 + np.exp(-2.0 * gap)), abs=0.015)
+
+
 def test_teacher_lookup():
     assert teachers.get_teacher("nav2d") is teachers.nav2d
     assert teachers.get_teacher("envs_mjx.teachers:north_east") is teachers.north_east
