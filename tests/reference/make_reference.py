@@ -1,0 +1,141 @@
+"""Reference metrics of short training runs on CPU, for the bit-identity test (tests/test_reference_metrics.py).
+
+    python -m tests.reference.make_reference            # rewrite tests/reference/metrics.json
+    python -m tests.reference.make_reference --check    # rerun and compare, as the test does
+
+Each case is one group trained and evaluated through the run-directory API on CPU; what is kept is
+every chunk's metrics.jsonl line without the wall-clock fields, and every run's eval/metrics.json.
+The resolved config of each case is stored beside its metrics and the test rebuilds the config from
+it (through the run-directory config reader), so later changes to the presets do not change the
+reference. Regenerate it (and say why in the commit) when a change is meant to alter training.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REFERENCE = os.path.join(HERE, "metrics.json")
+WALL_CLOCK = ("sps", "train_s")
+
+# The HaSD quick preset, 20K env steps, alpha 0 (LSD's reward) and 0.2, two feedback sessions.
+HASD_QUICK = dict(env="nav2d", method="hasd", preset="quick", steps=20_000, alphas=(0.0, 0.2), seeds=1,
+                  chunk=5_000, eval_skills=64, curve_skills=16, buffer_size=40_000,
+                  overrides={"feedback.start": 8_000, "feedback.frequency": 4_000, "feedback.sessions": 2,
+                             "feedback.queries": 32, "feedback.max_epochs": 20})
+# Every other method (and HaSD with the optional reward and SAC settings) at a tiny size: 2400 env
+# steps of 4 envs, updates from 600, feedback sessions at 1200 and 1800 (CDP: its own schedule).
+TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
+        "sac.learning_starts": 600, "feedback.sessions": 2, "feedback.queries": 8, "feedback.max_epochs": 3,
+        "feedback.segment": 10}
+TINY_SCHEDULE = {"feedback.start": 1200, "feedback.frequency": 600}
+
+
+def _tiny(method: str, **overrides) -> dict:
+    schedule = {} if method == "cdp" else TINY_SCHEDULE
+    return dict(env="nav2d", method=method, preset="quick", steps=2400, num_envs=4, chunk=1200, buffer_size=20_000,
+                eval_skills=16, overrides={**TINY, **schedule, **overrides})
+
+
+CASES = {"hasd_quick": HASD_QUICK}
+METHOD_CASES = {
+    "ahasd_tiny": _tiny("ahasd"),
+    "lsd_tiny": _tiny("lsd"),
+    "diayn_tiny": _tiny("diayn"),
+    "smerl_tiny": _tiny("smerl"),
+    "smerl_diayn_tiny": _tiny("smerl", smerl_bonus="diayn"),
+    "smerl_pbrl_tiny": _tiny("smerl_pbrl"),
+    "cdp_tiny": _tiny("cdp", **{"cdp.fit_samples": 2000, "cdp.fit_steps": 50}),
+    "hasd_options_tiny": _tiny("hasd", alphas=(0.5,), **{
+        "feedback.selection": "disagreement", "feedback.reward_input": "next_state", "feedback.pessimism": 0.5,
+        "feedback.teacher_beta": 1.0, "feedback.query_window": 600, "skill.dsd_scale": 2.0,
+        "sac.compensate_delay": True, "sac.alpha_lr": 1e-3}),
+}
+CASES.update(METHOD_CASES)
+
+
+def case_config(case: dict):
+    """The case's config resolved from today's presets (used only to write a new reference)."""
+    from hasd_jax.config import make_config
+
+    kw = {k: v for k, v in case.items() if k not in ("env", "method", "preset", "overrides")}
+    return make_config(case["env"], case["method"], case["preset"], **kw, **case["overrides"])
+
+
+def run_case(cfg_dict: dict, root: str) -> dict:
+    """Train and evaluate one group from its stored config dict; its chunk lines and evaluations."""
+    from hasd_jax import runner
+
+    cfg = runner.config_from_dict(cfg_dict)
+    group = runner.create_group(cfg, root, "reference")
+    trainer, states = runner.train_group(group, progress=False)
+    runner.evaluate_group(group, trainer, states)
+    _, runs = runner.load_group(group)
+    out = {"chunks": {}, "eval": {}}
+    for r in runs:
+        lines = runner.read_metrics(os.path.join(group, r["name"], "metrics.jsonl"))
+        out["chunks"][r["name"]] = [{k: v for k, v in rec.items() if k not in WALL_CLOCK} for rec in lines]
+        with open(os.path.join(group, r["name"], "eval", "metrics.json")) as f:
+            out["eval"][r["name"]] = json.load(f)
+    return out
+
+
+def differences(want, got, path: str = "") -> list[str]:
+    """Every place where `got` differs from `want`, floats compared exactly (NaN equals NaN)."""
+    if isinstance(want, dict) and isinstance(got, dict):
+        out = [f"{path}/{k}: missing" for k in want if k not in got]
+        out += [f"{path}/{k}: unexpected" for k in got if k not in want]
+        for k in want:
+            if k in got:
+                out += differences(want[k], got[k], f"{path}/{k}")
+        return out
+    if isinstance(want, list) and isinstance(got, list):
+        if len(want) != len(got):
+            return [f"{path}: {len(got)} entries, expected {len(want)}"]
+        return [d for i, (a, b) in enumerate(zip(want, got)) for d in differences(a, b, f"{path}[{i}]")]
+    if isinstance(want, float) and isinstance(got, float) and math.isnan(want) and math.isnan(got):
+        return []
+    if type(want) is not type(got) or want != got:
+        return [f"{path}: {got!r}, expected {want!r}"]
+    return []
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--check", action="store_true", help="rerun the stored configs and compare with the reference")
+    p.add_argument("--out", default=REFERENCE)
+    p.add_argument("--cases", default=",".join(CASES), help="comma-separated, default: all")
+    a = p.parse_args(argv)
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    names = [c for c in a.cases.split(",") if c]
+    if a.check:
+        with open(a.out) as f:
+            ref = json.load(f)
+        bad = []
+        for name in names:
+            with tempfile.TemporaryDirectory() as tmp:
+                got = run_case(ref[name]["config"], tmp)
+            bad += differences({k: ref[name][k] for k in ("chunks", "eval")}, got, name)
+        print("\n".join(bad) if bad else "identical")
+        return 1 if bad else 0
+    ref = {}
+    if os.path.isfile(a.out):
+        with open(a.out) as f:
+            ref = json.load(f)  # the cases not named stay as they are
+    for name in names:
+        cfg = case_config(CASES[name])
+        with tempfile.TemporaryDirectory() as tmp:
+            ref[name] = {"config": cfg.to_dict(), **run_case(cfg.to_dict(), tmp)}
+    with open(a.out, "w") as f:
+        json.dump(ref, f, indent=1, sort_keys=True)
+        f.write("\n")
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
