@@ -1,159 +1,24 @@
-"""Environment protocol, wrappers and registry.
+"""The environment protocol: brax's `Env` and `State`, and what the skill trainer reads beyond them.
 
 Our environments are `brax.envs.Env`s with brax's `State`, so brax's own wrappers and trainers run on
 them unchanged. Environments know nothing of learning: everything a teacher or a metric needs is put
-in `state.info` (see `FEATURE_KEYS` below) and the trainer copies the keys an env declares.
+in `state.info`, and the trainer copies the keys an env declares in `feature_keys` (`SkillEnv`).
+The registry of names is `envs_mjx.ENVS`.
 """
 from __future__ import annotations
 
 import dataclasses
-import importlib
-from typing import Any, Callable, Dict
+from typing import Protocol, runtime_checkable
 
 import jax
-import jax.numpy as jnp
-from brax.envs.base import Env, State, Wrapper
+import numpy as np
+from brax.envs.base import Env, State
 
-__all__ = [
-    "Env",
-    "State",
-    "Wrapper",
-    "EpisodeWrapper",
-    "AutoResetWrapper",
-    "VmapWrapper",
-    "register",
-    "make",
-    "registered",
-    "UnknownEnvError",
-]
+__all__ = ["Env", "State", "RoomSpec", "SkillEnv", "StraightRays", "UnknownEnvError"]
 
 
 class UnknownEnvError(ValueError):
     """Raised for an environment name that is not registered."""
-
-
-class EpisodeWrapper(Wrapper):
-    """Counts steps and flags the time limit as truncation (not termination).
-
-    Skill discovery episodes end only by the time limit, so `done` is set with `truncation=1`: a
-    learner must bootstrap through it, and store the pre-reset observation.
-    """
-
-    def __init__(self, env: Env, episode_length: int):
-        super().__init__(env)
-        self.episode_length = int(episode_length)
-
-    def reset(self, rng: jax.Array) -> State:
-        state = self.env.reset(rng)
-        info = dict(state.info)
-        info["steps"] = jnp.zeros((), jnp.int32)
-        info["truncation"] = jnp.zeros(())
-        return state.replace(info=info)
-
-    def step(self, state: State, action: jax.Array) -> State:
-        next_state = self.env.step(state, action)
-        steps = state.info["steps"] + 1
-        truncated = (steps >= self.episode_length).astype(jnp.float32)
-        done = jnp.maximum(next_state.done, truncated)
-        info = dict(next_state.info)
-        info["steps"] = steps
-        info["truncation"] = truncated
-        return next_state.replace(done=done, info=info)
-
-
-class AutoResetWrapper(Wrapper):
-    """Resets finished episodes with a *fresh* key, so random starts are re-randomised.
-
-    brax's own AutoResetWrapper restores the first start state; ours draws a new one. The
-    observation before the reset is kept in `info['last_obs']` for bootstrapping.
-    """
-
-    def reset(self, rng: jax.Array) -> State:
-        rng, sub = jax.random.split(rng)
-        state = self.env.reset(sub)
-        info = dict(state.info)
-        info["reset_key"] = rng
-        info["last_obs"] = state.obs
-        return state.replace(info=info)
-
-    def step(self, state: State, action: jax.Array) -> State:
-        key, sub = jax.random.split(state.info["reset_key"])
-        stepped = self.env.step(state, action)
-        fresh = self.env.reset(sub)
-        done = stepped.done
-
-        def pick(a, b):
-            cond = done.reshape(done.shape + (1,) * (a.ndim - done.ndim)) > 0
-            return jnp.where(cond, b, a)
-
-        obs = pick(stepped.obs, fresh.obs)
-        pipeline_state = jax.tree.map(pick, stepped.pipeline_state, fresh.pipeline_state)
-        info = dict(stepped.info)
-        for k, v in fresh.info.items():
-            if k in info and k not in ("truncation", "reset_key", "last_obs"):
-                info[k] = jax.tree.map(pick, info[k], v)
-        info["reset_key"] = key
-        info["last_obs"] = stepped.obs
-        return stepped.replace(obs=obs, pipeline_state=pipeline_state, info=info)
-
-
-class VmapWrapper(Wrapper):
-    """Vectorises reset and step over a leading batch axis."""
-
-    def __init__(self, env: Env, batch_size: int | None = None):
-        super().__init__(env)
-        self.batch_size = batch_size
-
-    def reset(self, rng: jax.Array) -> State:
-        if self.batch_size is not None:
-            rng = jax.random.split(rng, self.batch_size)
-        return jax.vmap(self.env.reset)(rng)
-
-    def step(self, state: State, action: jax.Array) -> State:
-        return jax.vmap(self.env.step)(state, action)
-
-
-_REGISTRY: Dict[str, Callable[..., Env] | str] = {}
-
-
-def register(name: str, constructor: Callable[..., Env] | str) -> None:
-    """Register an environment constructor (or a lazy 'module:attr' path) under `name`."""
-    _REGISTRY[name] = constructor
-
-
-def registered() -> list[str]:
-    """Names of every registered environment."""
-    _load_builtin()
-    return sorted(_REGISTRY)
-
-
-def make(name: str, **kwargs: Any) -> Env:
-    """Build a registered environment; unknown names raise one clear error."""
-    _load_builtin()
-    if name not in _REGISTRY:
-        raise UnknownEnvError(f"unknown env {name!r}; known: {', '.join(sorted(_REGISTRY))}")
-    ctor = _REGISTRY[name]
-    if isinstance(ctor, str):
-        module, attr = ctor.split(":")
-        ctor = getattr(importlib.import_module(module), attr)
-    return ctor(**kwargs)
-
-
-_LOADED = False
-
-
-def _load_builtin() -> None:
-    """Import the built-in env modules once; each registers its own names."""
-    global _LOADED
-    if _LOADED:
-        return
-    _LOADED = True
-    importlib.import_module("envs_mjx.nav2d")
-    try:
-        importlib.import_module("envs_mjx.rooms")
-    except ModuleNotFoundError as e:  # rooms are optional until written
-        if "envs_mjx.rooms" not in str(e):
-            raise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,8 +44,6 @@ class RoomSpec:
 
     def bins_in_room(self) -> int:
         """Number of coverage bins whose centre lies inside the room (coverage_norm's divisor)."""
-        import numpy as np
-
         ext = self.extent or self.size
         edges = np.arange(-ext, ext + 1e-9, self.bin_size)
         centres = edges[:-1] + self.bin_size / 2
@@ -190,3 +53,35 @@ class RoomSpec:
         else:
             inside = (np.abs(cx) <= self.size) & (np.abs(cy) <= self.size)
         return int(inside.sum())
+
+
+@runtime_checkable
+class SkillEnv(Protocol):
+    """What the skill trainer, its teachers and its metrics read of an env beyond brax's `Env`.
+
+    feature_keys: the `state.info` keys stored with every transition (what teachers score and the
+        reward model's queries show); every env has at least pos, prev_pos, start_pos, cost, wall.
+    phi_mask: which observation dims the skill encoder phi sees (None: all of them).
+    room: the geometry evaluation and plots use.
+    episode_length: steps per episode (episodes end by this time limit only).
+    """
+
+    feature_keys: tuple[str, ...]
+    phi_mask: np.ndarray | None
+    room: RoomSpec
+    episode_length: int
+
+    def reset(self, rng: jax.Array) -> State: ...
+
+    def step(self, state: State, action: jax.Array) -> State: ...
+
+
+@runtime_checkable
+class StraightRays(Protocol):
+    """Envs the collapse probe (`hasd_jax.probe`) can cast straight full-speed rays in."""
+
+    random_start: bool
+
+    def heading_action(self, theta: jax.Array) -> jax.Array:
+        """The action of a full-speed step towards `theta` (radians)."""
+        ...

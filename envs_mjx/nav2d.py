@@ -1,4 +1,4 @@
-"""Nav2D: a circular room with four hazards, in pure jnp (DESIGN section 2).
+"""Nav2D: a circular room with four hazards, in pure jnp.
 
 Circular room of radius 1 centred at the origin; obs = (x, y) (or the last 3 positions for the
 L-shape preference); action a in [-1, 1]^2 maps to direction theta = pi (a0 + 1) and step length
@@ -12,7 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs_mjx import teachers
-from envs_mjx.core import Env, RoomSpec, State, register
+from envs_mjx.core import Env, RoomSpec, State
+from envs_mjx.geometry import in_hazard
 
 FEATURE_KEYS = ("pos", "prev_pos", "prev2_pos", "start_pos", "cost", "wall")
 
@@ -24,12 +25,6 @@ ALIGNMENT_BOUNDS = {
     "north_east": (-75.0, 66.0),
     "l_shape": (75.0 * (1.0 - 3.141592653589793 / 2), 75.0),
 }
-
-
-def in_hazard(pos: jax.Array, centres: jax.Array, radius: float) -> jax.Array:
-    """1.0 where `pos` (..., 2) lies inside any hazard disc."""
-    d2 = jnp.sum((pos[..., None, :] - centres) ** 2, axis=-1)
-    return jnp.any(d2 <= radius**2, axis=-1).astype(jnp.float32)
 
 
 class Nav2D(Env):
@@ -161,9 +156,3 @@ class Nav2D(Env):
             info={**state.info, **new_info},
         )
 
-
-register("nav2d", Nav2D)
-register("nav2d_random_start", lambda **kw: Nav2D(random_start=True, **kw))
-register("nav2d_random_start_observed", lambda **kw: Nav2D(random_start=True, observe_start=True, **kw))
-register("nav2d_stack3", lambda **kw: Nav2D(stack=3, **{"teacher": "l_shape", **kw}))
-register("nav2d_north_east", lambda **kw: Nav2D(**{"teacher": "north_east", **kw}))

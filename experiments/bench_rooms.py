@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from envs_mjx.core import make  # noqa: E402
+from envs_mjx import make  # noqa: E402
 from envs_mjx.rooms.room import INTEGRATORS, ROBOTS  # noqa: E402
 from hasd_jax.config import ROOM_LS_ITERATIONS  # noqa: E402
 

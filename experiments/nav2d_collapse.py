@@ -33,7 +33,7 @@ Overrides = Callable[[TrainConfig], dict[str, Any]]
 def _temperature(cfg: TrainConfig) -> dict[str, Any]:
     """cleanRL's schedule (sac_continuous_action.py): the temperature's Adam at the critic's lr
     (`q_lr`), and with the delayed update compensated, one temperature and one actor step per critic step."""
-    return {"sac.alpha_lr": cfg.sac.critic_lr, "sac.compensate_delay": True}
+    return {"sac.temperature_lr": cfg.sac.critic_lr, "sac.compensate_delay": True}
 
 
 # name -> (what it changes, overrides given the variant's base config)
@@ -60,7 +60,7 @@ VARIANTS: dict[str, tuple[str, Overrides]] = {
 # lr that moves it as far per env step as the paper preset's 1e-4 per actor step at 2 actor steps per
 # env step does (here 0.5 actor steps per env step: 4e-4). The quick preset starts it at 0.01, so its
 # skills form before the first feedback session; the paper's do not.
-TESTBED = {"num_envs": 4, "sac.utd": 4, "sac.init_log_alpha": 0.0, "sac.alpha_lr": 4e-4}
+TESTBED = {"num_envs": 4, "sac.utd": 4, "sac.init_log_temperature": 0.0, "sac.temperature_lr": 4e-4}
 
 # columns of ablation.csv: mean and range over seeds
 SUMMARY_KEYS = ("coverage", "hazard_rate", "skills_in_hazard", "alignment_norm", "rpsi_pair_agreement",

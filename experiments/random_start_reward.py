@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs_mjx import teachers
-from envs_mjx.nav2d import in_hazard
+from envs_mjx.geometry import in_hazard
 from hasd_jax import preference, replay, runner
 from hasd_jax.cli import parse_overrides
 from hasd_jax.config import ConfigError

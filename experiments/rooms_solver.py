@@ -43,7 +43,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs_mjx.core import make
+from envs_mjx import make
 from envs_mjx.rooms.room import INTEGRATORS, ROBOTS, Room, start_qpos
 from experiments import bench_rooms
 

@@ -36,10 +36,10 @@ class SACConfig:
     batch_size: int = 256
     gamma: float = 0.99
     tau: float = 0.005  # Polyak rate (the appendix's smoothing coefficient 0.995 = 1 - tau)
-    init_log_alpha: float = 0.0
-    # entropy-temperature lr; None = actor_lr (the reference). Adam moves log(alpha) by about lr per
+    init_log_temperature: float = 0.0  # log of SAC's entropy temperature at the start
+    # entropy-temperature lr; None = actor_lr (the reference). Adam moves log(temperature) by about lr per
     # actor step, so with N envs per scan step the temperature anneals N x slower in env steps
-    alpha_lr: float | None = None
+    temperature_lr: float | None = None
     # cleanRL's delayed update: after every `policy_delay` critic steps, `policy_delay` actor and temperature
     # steps (its "compensate for the delay" loop), so both step as often as the critic; False: one of each
     compensate_delay: bool = False
@@ -49,9 +49,9 @@ class SACConfig:
     quantile_loss: str = "autodiff"
 
     @property
-    def temperature_lr(self) -> float:
-        """The entropy temperature's lr: alpha_lr, or actor_lr where it is None."""
-        return self.actor_lr if self.alpha_lr is None else self.alpha_lr
+    def effective_temperature_lr(self) -> float:
+        """The entropy temperature's lr: temperature_lr, or actor_lr where it is None."""
+        return self.actor_lr if self.temperature_lr is None else self.temperature_lr
 
 
 @dataclass(frozen=True)
@@ -249,14 +249,14 @@ def fast_preset(env: str) -> dict[str, Any]:
     sequential steps; a 4096-batch step still costs 5.7x a 256-batch one on an H200 at Nav2D's
     widths (measured: 2.8x the paper preset's env-steps/s, not 16x). Feedback schedule,
     learning start and buffer size stay in env steps, as in `paper`. So does the entropy temperature's
-    schedule: Adam moves log(alpha) by about its lr per actor step, and a fast run makes 16x fewer
+    schedule: Adam moves log(temperature) by about its lr per actor step, and a fast run makes 16x fewer
     actor steps per env step, so its temperature lr is 16x the actor lr. Without that the policy
     stayed near-uniform past 100K env steps on an H200 (README, "Fast against paper preset").
     """
     base = paper_preset(env)
     sac = base["sac"]
     base.update(num_envs=FAST_ENVS, chunk=base["chunk"] * 4,  # a chunk is seconds here: checkpoint less often
-                sac=replace(sac, batch_size=sac.batch_size * FAST_ENVS, alpha_lr=sac.actor_lr * FAST_ENVS))
+                sac=replace(sac, batch_size=sac.batch_size * FAST_ENVS, temperature_lr=sac.actor_lr * FAST_ENVS))
     return base
 
 
@@ -270,7 +270,7 @@ def quick_preset(env: str) -> dict[str, Any]:
     base = dict(
         steps=100_000, num_envs=8, chunk=25_000, eval_skills=500,
         sac=SACConfig(hidden=(64, 64), utd=2, policy_delay=2, batch_size=128, learning_starts=2_000,
-                      critic_lr=1e-3, actor_lr=3e-4, init_log_alpha=-4.6),
+                      critic_lr=1e-3, actor_lr=3e-4, init_log_temperature=-4.6),
         skill=SkillConfig(phi_hidden=(64, 64), phi_lr=1e-3),
         feedback=FeedbackConfig(hidden=(64, 64), queries=64, sessions=6, frequency=10_000, start=20_000,
                                 max_epochs=50),
@@ -299,6 +299,30 @@ def cdp_preset(preset: str, values: dict[str, Any]) -> dict[str, Any]:
             "feedback": replace(f, start=start, frequency=max(1, (switch - start) // f.sessions))}
 
 
+# Options renamed since configs were first written: config.json files and overrides that use the old
+# names still load, under the new ones.
+RENAMED = {"sac.alpha_lr": "sac.temperature_lr", "sac.init_log_alpha": "sac.init_log_temperature"}
+
+
+def config_from_dict(d: dict[str, Any]) -> TrainConfig:
+    """Inverse of TrainConfig.to_dict (lists back to tuples, renamed options under their new names),
+    validated: how a config.json is read."""
+    d = dict(d)
+    for key, cls in (("sac", SACConfig), ("skill", SkillConfig), ("feedback", FeedbackConfig), ("cdp", CDPConfig)):
+        sub = {_renamed(key, k): tuple(v) if isinstance(v, list) else v for k, v in d.get(key, {}).items()}
+        d[key] = cls(**sub)
+    d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    cfg = TrainConfig(**{k: v for k, v in d.items() if k in names})
+    validate(cfg)
+    return cfg
+
+
+def _renamed(group: str, name: str) -> str:
+    """An option of `group`'s name today (see RENAMED)."""
+    return RENAMED.get(f"{group}.{name}", f"{group}.{name}").split(".", 1)[1]
+
+
 def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick", **overrides: Any) -> TrainConfig:
     """Resolve a preset for `env`, apply overrides (nested ones as 'sac.utd' style keys), validate."""
     if preset not in PRESETS:
@@ -312,7 +336,7 @@ def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick",
         if v is None:
             continue
         if "." in k:
-            group, name = k.split(".", 1)
+            group, name = RENAMED.get(k, k).split(".", 1)
             nested.setdefault(group, {})[name] = v
         else:
             values[k] = v
@@ -340,7 +364,7 @@ def _check(ok: bool, msg: str) -> None:
 
 def validate(cfg: TrainConfig) -> None:
     """Every range and name in one place; raises ConfigError with one line."""
-    from envs_mjx.core import registered
+    from envs_mjx import registered
     from envs_mjx.teachers import teacher_names
 
     _check(cfg.env in registered(), f"unknown env {cfg.env!r}; known: {', '.join(registered())}")
@@ -382,7 +406,8 @@ def validate(cfg: TrainConfig) -> None:
            f"sac.quantile_loss must be 'autodiff' or 'fused', got {s.quantile_loss!r}")
     for name in ("critic_lr", "actor_lr"):
         _check(getattr(s, name) > 0, f"sac.{name} must be positive")
-    _check(s.alpha_lr is None or s.alpha_lr > 0, f"sac.alpha_lr must be positive or None, got {s.alpha_lr!r}")
+    _check(s.temperature_lr is None or s.temperature_lr > 0,
+           f"sac.temperature_lr must be positive or None, got {s.temperature_lr!r}")
     _check(s.learning_starts >= 0, "sac.learning_starts must be >= 0")
     _check(k.z_dim > 0 and k.phi_lr > 0 and k.dual_lambda0 > 0 and k.phi_updates >= 1, "invalid skill settings")
     _check(f.selection in SELECTIONS, f"unknown query selection {f.selection!r}; known: {', '.join(SELECTIONS)}")

@@ -88,7 +88,7 @@ class DownstreamConfig:
     chunk: int = 50_000  # env steps per jitted call
     sac: SACConfig = field(default_factory=lambda: SACConfig(
         hidden=(256, 256), critic_lr=3e-3, actor_lr=1e-3, utd=2, policy_delay=2, batch_size=256,
-        gamma=0.99, tau=0.005, learning_starts=5000, init_log_alpha=0.0))
+        gamma=0.99, tau=0.005, learning_starts=5000, init_log_temperature=0.0))
 
     @property
     def scan_steps(self) -> int:
@@ -111,12 +111,12 @@ def preset(scale: str) -> DownstreamConfig:
         return DownstreamConfig(
             steps=100_000, num_envs=8, eval_goals=1000, chunk=25_000, buffer_size=100_000,
             sac=SACConfig(hidden=(64, 64), critic_lr=3e-3, actor_lr=1e-3, utd=2, policy_delay=2, batch_size=128,
-                          learning_starts=2000, init_log_alpha=-5.0))
+                          learning_starts=2000, init_log_temperature=-5.0))
     if scale == "smoke":
         return DownstreamConfig(
             steps=4000, num_envs=8, eval_goals=64, chunk=2000, buffer_size=4000,
             sac=SACConfig(hidden=(32, 32), critic_lr=3e-3, actor_lr=1e-3, utd=2, policy_delay=2, batch_size=64,
-                          learning_starts=800, init_log_alpha=-5.0))
+                          learning_starts=800, init_log_temperature=-5.0))
     raise ConfigError(f"unknown scale {scale!r}; choose one of {', '.join(SCALES)}")
 
 
@@ -379,7 +379,7 @@ class MetaTrainer:
         k_env, k_sac, key = jax.random.split(key, 3)
         env = jax.vmap(self.genv.reset)(jax.random.split(k_env, self.cfg.num_envs))
         cap = max(min(self.cfg.buffer_size, self.cfg.steps), self.cfg.num_envs)
-        sac = tqc.init_sac(self.sac_m, k_sac, self.genv.obs_size, self.act_dim, self.cfg.sac.init_log_alpha)
+        sac = tqc.init_sac(self.sac_m, k_sac, self.genv.obs_size, self.act_dim, self.cfg.sac.init_log_temperature)
         return MetaState(key=key, env=env, buf=init_ring(cap, self.genv.obs_size, self.act_dim), sac=sac, sk=sk)
 
     def _update(self, ms: MetaState, key: jax.Array):

@@ -73,7 +73,7 @@ def image_grid(path: str, images: Sequence[str], titles: Sequence[str]) -> None:
 
 
 def curves_figure(path: str, logs: Sequence[dict], keys: Sequence[str] = ("episode_return", "episode_cost",
-                                                                         "skill_reward", "alpha_ent", "curve_coverage")) -> None:
+                                                                         "skill_reward", "temperature", "curve_coverage")) -> None:
     """Training curves from metrics.jsonl lines of one run."""
     keys = [k for k in keys if any(k in l for l in logs)]
     if not keys:

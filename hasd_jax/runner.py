@@ -26,26 +26,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from hasd_jax import evaluate, plots, preference, probe, sharding
-from hasd_jax.config import CDPConfig, ConfigError, FeedbackConfig, SACConfig, SkillConfig, TrainConfig, validate
+from hasd_jax.config import ConfigError, TrainConfig, config_from_dict
 from hasd_jax.methods import get_method
 from hasd_jax.train import RunInputs, Trainer, make_trainer, run_inputs, run_table, summarise
 
 
 class RunFailed(RuntimeError):
     """Training stopped on a non-finite value; the message names the module."""
-
-
-def config_from_dict(d: dict) -> TrainConfig:
-    """Inverse of TrainConfig.to_dict (tuples restored), validated."""
-    d = dict(d)
-    for key, cls in (("sac", SACConfig), ("skill", SkillConfig), ("feedback", FeedbackConfig), ("cdp", CDPConfig)):
-        sub = {k: tuple(v) if isinstance(v, list) else v for k, v in d.get(key, {}).items()}
-        d[key] = cls(**sub)
-    d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
-    cfg = TrainConfig(**{k: v for k, v in d.items() if k in names})
-    validate(cfg)
-    return cfg
 
 
 def run_name(cfg: TrainConfig, r: dict) -> str:

@@ -1,8 +1,9 @@
 """SAC + TQC (Kuznetsov et al. 2020) losses and updates, pure functions over a flax struct.
 
 Critic target: pool the N x M target atoms, keep the N*M - k*N smallest (a top-k mask), then
-r + gamma * (z - alpha * log pi(a'|s')). Quantile Huber loss with kappa = 1. Entropy temperature
-auto-tuned towards -|A|.
+r + gamma * (z - temperature * log pi(a'|s')). Quantile Huber loss with kappa = 1. SAC's entropy
+temperature (its `alpha`, called temperature here: alpha is HaSD's trade-off) is auto-tuned towards
+an entropy of -|A|.
 """
 from __future__ import annotations
 
@@ -22,10 +23,10 @@ class SACState:
     actor: Any
     critic: Any
     target_critic: Any
-    log_alpha: jax.Array
+    log_temperature: jax.Array
     actor_opt: Any
     critic_opt: Any
-    alpha_opt: Any
+    temperature_opt: Any
 
 
 @struct.dataclass
@@ -36,7 +37,7 @@ class SACModules:
     critic: Any = struct.field(pytree_node=False)
     actor_tx: Any = struct.field(pytree_node=False)
     critic_tx: Any = struct.field(pytree_node=False)
-    alpha_tx: Any = struct.field(pytree_node=False)
+    temperature_tx: Any = struct.field(pytree_node=False)
     target_entropy: float = struct.field(pytree_node=False)
     keep: int = struct.field(pytree_node=False)  # atoms kept after truncation
     gamma: float = struct.field(pytree_node=False)
@@ -53,7 +54,7 @@ def make_sac(cfg, action_size: int) -> SACModules:
         critic=networks.critic_ensemble(cfg.n_critics, cfg.hidden, cfg.n_quantiles),
         actor_tx=networks.flat_adam(cfg.actor_lr),
         critic_tx=networks.flat_adam(cfg.critic_lr),
-        alpha_tx=optax.adam(cfg.temperature_lr),
+        temperature_tx=optax.adam(cfg.effective_temperature_lr),
         target_entropy=-float(action_size),
         keep=cfg.n_critics * cfg.n_quantiles - cfg.drop_per_net * cfg.n_critics,
         gamma=cfg.gamma,
@@ -63,14 +64,15 @@ def make_sac(cfg, action_size: int) -> SACModules:
     )
 
 
-def init_sac(m: SACModules, key: jax.Array, obs_dim: int, action_size: int, init_log_alpha: float) -> SACState:
+def init_sac(m: SACModules, key: jax.Array, obs_dim: int, action_size: int, init_log_temperature: float) -> SACState:
     k1, k2 = jax.random.split(key)
     actor = m.actor.init(k1, jnp.zeros((1, obs_dim)))
     critic = m.critic.init(k2, jnp.zeros((1, obs_dim + action_size)))
-    log_alpha = jnp.asarray(init_log_alpha, jnp.float32)
+    log_temperature = jnp.asarray(init_log_temperature, jnp.float32)
     return SACState(
-        actor=actor, critic=critic, target_critic=critic, log_alpha=log_alpha,
-        actor_opt=m.actor_tx.init(actor), critic_opt=m.critic_tx.init(critic), alpha_opt=m.alpha_tx.init(log_alpha),
+        actor=actor, critic=critic, target_critic=critic, log_temperature=log_temperature,
+        actor_opt=m.actor_tx.init(actor), critic_opt=m.critic_tx.init(critic),
+        temperature_opt=m.temperature_tx.init(log_temperature),
     )
 
 
@@ -178,9 +180,9 @@ def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, dis
     mean, log_std = m.actor.apply(s.actor, next_obs)
     next_a, next_logp = networks.sample_tanh_normal(key, mean, log_std)
     next_atoms = m.critic.apply(s.target_critic, jnp.concatenate([next_obs, next_a], -1))
-    alpha = jnp.exp(s.log_alpha)
+    temperature = jnp.exp(s.log_temperature)
     pooled, kept = truncate(next_atoms, m.keep)
-    target = jax.lax.stop_gradient(reward[:, None] + discount[:, None] * (pooled - alpha * next_logp[:, None]))
+    target = jax.lax.stop_gradient(reward[:, None] + discount[:, None] * (pooled - temperature * next_logp[:, None]))
 
     def loss_fn(p):
         atoms = m.critic.apply(p, jnp.concatenate([obs, action], -1))
@@ -196,24 +198,25 @@ def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, dis
 @partial(jax.named_call, name="actor_update")
 def actor_update(m: SACModules, s: SACState, obs, key):
     """One actor step and one entropy-temperature step."""
-    alpha = jnp.exp(s.log_alpha)
+    temperature = jnp.exp(s.log_temperature)
 
     def loss_fn(p):
         mean, log_std = m.actor.apply(p, obs)
         a, logp = networks.sample_tanh_normal(key, mean, log_std)
         atoms = m.critic.apply(s.critic, jnp.concatenate([obs, a], -1))
         q = jnp.mean(atoms, axis=(0, 2))
-        return jnp.mean(alpha * logp - q), logp
+        return jnp.mean(temperature * logp - q), logp
 
     (loss, logp), grads = jax.value_and_grad(loss_fn, has_aux=True)(s.actor)
     updates, actor_opt = m.actor_tx.update(grads, s.actor_opt, s.actor)
     actor = optax.apply_updates(s.actor, updates)
 
     ent_gap = jax.lax.stop_gradient(logp + m.target_entropy)
-    a_loss, a_grad = jax.value_and_grad(lambda la: -jnp.mean(la * ent_gap))(s.log_alpha)
-    a_updates, alpha_opt = m.alpha_tx.update(a_grad, s.alpha_opt, s.log_alpha)
-    log_alpha = optax.apply_updates(s.log_alpha, a_updates)
-    return s.replace(actor=actor, actor_opt=actor_opt, log_alpha=log_alpha, alpha_opt=alpha_opt), (loss, -jnp.mean(logp))
+    a_loss, a_grad = jax.value_and_grad(lambda la: -jnp.mean(la * ent_gap))(s.log_temperature)
+    a_updates, temperature_opt = m.temperature_tx.update(a_grad, s.temperature_opt, s.log_temperature)
+    log_temperature = optax.apply_updates(s.log_temperature, a_updates)
+    s = s.replace(actor=actor, actor_opt=actor_opt, log_temperature=log_temperature, temperature_opt=temperature_opt)
+    return s, (loss, -jnp.mean(logp))
 
 
 MAX_UNROLLED_GROUPS = 4
@@ -266,5 +269,5 @@ def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, ke
     else:
         s, metrics = jax.lax.scan(group, s, xs)
         metrics = jax.tree.map(jnp.mean, metrics)
-    metrics["alpha_ent"] = jnp.exp(s.log_alpha)
+    metrics["temperature"] = jnp.exp(s.log_temperature)
     return s, metrics

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from envs_mjx import core as env_core
+import envs_mjx
 from envs_mjx import teachers
 from hasd_jax import preference, replay, tqc
 from hasd_jax.config import ConfigError, TrainConfig
@@ -131,7 +131,7 @@ class Trainer:
         buf = replay.init_replay(math.ceil(cfg.buffer_size / self.horizon), self.horizon, self.obs_dim,
                                  self.act_dim, cfg.skill.z_dim, feat_shapes, cfg.num_envs)
         buf = replay.start_episodes(buf, env_state.obs, z, alpha)
-        sac = tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, cfg.sac.init_log_alpha)
+        sac = tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, cfg.sac.init_log_temperature)
         phi = lsd.init_phi(self.phi_m, k_phi, cfg.skill.dual_lambda0)
         reward = (preference.init_reward(self.rew_m, k_rew,
                                          preference.input_dim(cfg.feedback, self.obs_dim, self.act_dim))
@@ -208,7 +208,7 @@ class Trainer:
         b = replay.sample_transitions(rs.buf, k_data, (c.fit_samples,))
         score = rs.pref[b["slot"], b["t"]]  # the stored r_psi of the sampled (completed) transitions
         vq = cdp.fit(self.vq_m, rs.cdp, lsd.phi_input(self.phi_m, b["next_obs"]), score, k_fit)
-        sac = (tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, self.cfg.sac.init_log_alpha)
+        sac = (tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, self.cfg.sac.init_log_temperature)
                if c.reset_sac else rs.sac)
         return sac, vq
 
@@ -475,7 +475,7 @@ class Trainer:
 
 
 def make_trainer(cfg: TrainConfig) -> Trainer:
-    env = env_core.make(cfg.env, **cfg.env_kwargs())
+    env = envs_mjx.make(cfg.env, **cfg.env_kwargs())
     method = get_method(cfg.method)
     E = cfg.num_envs
     horizon = int(env.episode_length)

@@ -255,7 +255,7 @@ def test_hazard_contrast_known_answer():
     computed here by hand from the grid; a purely radial reward has a contrast near 0."""
     from experiments.random_start_reward import RING, grid_points, hazard_contrast
     from envs_mjx import teachers
-    from envs_mjx.nav2d import in_hazard
+    from envs_mjx.geometry import in_hazard
 
     def haz_of(pos):
         return in_hazard(pos, jnp.asarray(teachers.NAV2D_HAZARDS), teachers.NAV2D_HAZARD_RADIUS)

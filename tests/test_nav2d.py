@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 import envs_mjx
-from envs_mjx.nav2d import Nav2D, in_hazard
+from envs_mjx.geometry import in_hazard
+from envs_mjx.nav2d import Nav2D
 
 
 def test_action_mapping_known_answer():
@@ -107,16 +108,16 @@ def test_registry_unknown_name():
         envs_mjx.make("nav3d")
 
 
-def test_auto_reset_wrapper_rerandomises():
-    from envs_mjx.core import AutoResetWrapper, EpisodeWrapper
+def test_random_starts_differ_per_reset_key_and_brax_wrappers_run():
+    """The trainer opens every episode with a fresh reset key (`Trainer._draw_episode`), so random
+    starts re-randomise per episode; brax's own time-limit wrapper runs on the env unchanged."""
+    from brax.envs.wrappers.training import EpisodeWrapper
 
-    env = AutoResetWrapper(EpisodeWrapper(envs_mjx.make("nav2d_random_start"), 2))
-    s = env.reset(jax.random.PRNGKey(0))
-    starts = [np.asarray(s.obs)]
-    for _ in range(6):
-        s = env.step(s, jnp.array([0.0, -1.0]))  # no movement
-        if float(s.done):
-            assert float(s.info["truncation"]) == 1.0
-            starts.append(np.asarray(s.obs))
-    assert len(starts) == 4
+    env = envs_mjx.make("nav2d_random_start")
+    starts = [np.asarray(env.reset(k).obs) for k in jax.random.split(jax.random.PRNGKey(0), 4)]
     assert len({tuple(np.round(x, 5)) for x in starts}) == 4
+    wrapped = EpisodeWrapper(env, episode_length=2, action_repeat=1)
+    s = wrapped.reset(jax.random.PRNGKey(0))
+    for _ in range(2):
+        s = wrapped.step(s, jnp.array([0.0, -1.0]))  # no movement
+    assert float(s.done) == 1.0 and float(s.info["truncation"]) == 1.0

@@ -7,7 +7,7 @@ from hasd_jax.config import make_config
 def _per_env_step(cfg):
     """(gradient samples, temperature lr x actor steps) per env step."""
     s = cfg.sac
-    return s.utd * s.batch_size / cfg.num_envs, s.temperature_lr * (s.utd // s.policy_delay) / cfg.num_envs
+    return s.utd * s.batch_size / cfg.num_envs, s.effective_temperature_lr * (s.utd // s.policy_delay) / cfg.num_envs
 
 
 @pytest.mark.parametrize("env", ["nav2d", "hazard_room_point", "push_room_ant"])
@@ -21,7 +21,7 @@ def test_fast_keeps_the_paper_schedules_per_env_step(env):
 
 
 def test_paper_uses_the_reference_temperature_lr():
-    assert make_config("nav2d", "hasd", "paper").sac.alpha_lr is None  # = actor_lr, as in the reference
+    assert make_config("nav2d", "hasd", "paper").sac.temperature_lr is None  # = actor_lr, as in the reference
 
 
 def test_learning_curves_only_where_they_are_cheap():

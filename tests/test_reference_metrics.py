@@ -24,8 +24,7 @@ def check_case(name: str, tmp_path) -> None:
     with open(ref_mod.REFERENCE) as f:
         ref = json.load(f)[name]
     got = ref_mod.run_case(ref["config"], str(tmp_path))
-    want = {k: ref[k] for k in ("chunks", "eval")}
-    bad = ref_mod.differences(want, got, name)
+    bad = ref_mod.differences(ref_mod.renamed(ref), got, name)
     assert not bad, "\n".join(bad[:40])
 
 

@@ -149,7 +149,7 @@ BAD = [
     ({"sac.gamma": 1.0}, "sac.gamma must be in (0, 1)"),
     ({"sac.tau": 0.0}, "sac.tau must be in (0, 1]"),
     ({"sac.critic_lr": 0.0}, "sac.critic_lr must be positive"),
-    ({"sac.alpha_lr": -1e-3}, "sac.alpha_lr must be positive or None"),
+    ({"sac.temperature_lr": -1e-3}, "sac.temperature_lr must be positive or None"),
     ({"curve_skills": -5}, "curve_skills must be an integer >= 0"),
     ({"integrator": "euler"}, "has no integrator to set"),
     ({"env": "hazard_room_ant", "integrator": "verlet"}, "unknown integrator 'verlet'"),

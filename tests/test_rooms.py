@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from envs_mjx import teachers
-from envs_mjx.core import make, registered
+from envs_mjx import make, registered
 from envs_mjx.rooms import lidar, room
 
 ROBOTS = room.ROBOTS

@@ -92,31 +92,31 @@ def test_update_block_runs_and_is_finite():
 
 def test_compensated_delay_steps_the_actor_and_temperature_per_critic_step():
     """cleanRL's delayed update: with compensate_delay an update block of utd = 4, policy_delay = 2 makes 4
-    temperature steps (Adam moves log(alpha) by about its lr each, all one way on a fixed batch), against 2."""
+    temperature steps (Adam moves log(temperature) by about its lr each, all one way on a fixed batch), against 2."""
     batch = {k: jnp.ones((4, 8, d)) for k, d in (("obs", 3), ("next_obs", 3), ("action", 2))}
     moves = {}
     for compensate in (False, True):
-        cfg = SACConfig(hidden=(16, 16), utd=4, policy_delay=2, batch_size=8, alpha_lr=1e-3, compensate_delay=compensate)
+        cfg = SACConfig(hidden=(16, 16), utd=4, policy_delay=2, batch_size=8, temperature_lr=1e-3, compensate_delay=compensate)
         m = tqc.make_sac(cfg, 2)
         s = tqc.init_sac(m, jax.random.PRNGKey(0), 3, 2, 0.0)
         s2, metrics = tqc.update_block(m, s, batch, jnp.ones((4, 8)), jax.random.PRNGKey(1), 2)
         assert all(np.isfinite(float(v)) for v in metrics.values())
-        moves[compensate] = abs(float(s2.log_alpha - s.log_alpha))
+        moves[compensate] = abs(float(s2.log_temperature - s.log_temperature))
     np.testing.assert_allclose(moves[False], 2e-3, rtol=2e-2)
     np.testing.assert_allclose(moves[True], 4e-3, rtol=2e-2)
 
 
-def test_alpha_lr_sets_the_temperature_step():
-    """Adam's first step moves log(alpha) by its lr: alpha_lr (or actor_lr when None) per actor step.
+def test_temperature_lr_sets_the_temperature_step():
+    """Adam's first step moves log(temperature) by its lr: temperature_lr (or actor_lr when None) per actor step.
     Multi-env presets rely on this to keep the temperature's schedule per env step."""
     obs = jnp.ones((8, 3))
     moves = {}
-    for alpha_lr in (None, 0.01):
-        cfg = SACConfig(hidden=(16, 16), actor_lr=1e-4, alpha_lr=alpha_lr)
+    for lr in (None, 0.01):
+        cfg = SACConfig(hidden=(16, 16), actor_lr=1e-4, temperature_lr=lr)
         m = tqc.make_sac(cfg, 2)
         s = tqc.init_sac(m, jax.random.PRNGKey(0), 3, 2, 0.0)
         s2, _ = tqc.actor_update(m, s, obs, jax.random.PRNGKey(1))
-        moves[alpha_lr] = abs(float(s2.log_alpha - s.log_alpha))
+        moves[lr] = abs(float(s2.log_temperature - s.log_temperature))
     np.testing.assert_allclose(moves[None], 1e-4, rtol=1e-2)
     np.testing.assert_allclose(moves[0.01], 0.01, rtol=1e-2)
 

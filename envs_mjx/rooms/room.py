@@ -1,4 +1,4 @@
-"""Hazard-Room and Push-Room in MuJoCo MJX (paper section "Environments"; DESIGN section 2).
+"""Hazard-Room and Push-Room in MuJoCo MJX (paper section "Environments").
 
 Both rooms are square (half side `ROOM_SIZE`), centred at the origin, with walls that do NOT
 restrain: there is no wall geom, and `info['wall'] = 1` while the agent's xy is outside the wall line
@@ -47,8 +47,8 @@ import numpy as np
 from mujoco import mjx
 
 from envs_mjx import teachers
-from envs_mjx.core import Env, RoomSpec, State, register
-from envs_mjx.nav2d import in_hazard
+from envs_mjx.core import Env, RoomSpec, State
+from envs_mjx.geometry import in_hazard
 from envs_mjx.rooms.lidar import pseudo_lidar
 
 ROBOT_DIR = os.path.join(os.path.dirname(__file__), "robots")
@@ -438,11 +438,3 @@ def push_room(robot: str, **kwargs: Any) -> Room:
     """Push-Room with `robot` (400 steps, start in the north-east corner, lidar on the box)."""
     return Room(robot=robot, push=True, **kwargs)
 
-
-def _register() -> None:
-    for r in ROBOTS:
-        register(f"hazard_room_{r}", lambda r=r, **kw: hazard_room(r, **kw))
-        register(f"push_room_{r}", lambda r=r, **kw: push_room(r, **kw))
-
-
-_register()

@@ -71,11 +71,11 @@ def run_env_name(run_dir: str) -> str:
 
 def room_for_env(env_name: str) -> RoomSpec:
     """The env's RoomSpec (hazards, walls) from the registry."""
-    from envs_mjx import core
+    import envs_mjx
 
     try:
-        return core.make(env_name).room
-    except core.UnknownEnvError as e:
+        return envs_mjx.make(env_name).room
+    except envs_mjx.UnknownEnvError as e:
         raise LabelingError(str(e)) from None
 
 

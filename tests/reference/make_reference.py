@@ -21,6 +21,8 @@ import tempfile
 HERE = os.path.dirname(os.path.abspath(__file__))
 REFERENCE = os.path.join(HERE, "metrics.json")
 WALL_CLOCK = ("sps", "train_s")
+# Metric keys renamed since the reference was written: compared under their names today.
+RENAMED_METRICS = {"alpha_ent": "temperature"}
 
 # The HaSD quick preset, 20K env steps, alpha 0 (LSD's reward) and 0.2, two feedback sessions.
 HASD_QUICK = dict(env="nav2d", method="hasd", preset="quick", steps=20_000, alphas=(0.0, 0.2), seeds=1,
@@ -69,8 +71,9 @@ def case_config(case: dict):
 def run_case(cfg_dict: dict, root: str) -> dict:
     """Train and evaluate one group from its stored config dict; its chunk lines and evaluations."""
     from hasd_jax import runner
+    from hasd_jax.config import config_from_dict
 
-    cfg = runner.config_from_dict(cfg_dict)
+    cfg = config_from_dict(cfg_dict)
     group = runner.create_group(cfg, root, "reference")
     trainer, states = runner.train_group(group, progress=False)
     runner.evaluate_group(group, trainer, states)
@@ -82,6 +85,13 @@ def run_case(cfg_dict: dict, root: str) -> dict:
         with open(os.path.join(group, r["name"], "eval", "metrics.json")) as f:
             out["eval"][r["name"]] = json.load(f)
     return out
+
+
+def renamed(ref: dict) -> dict:
+    """A stored case's chunks and evaluations with metric keys under their names today."""
+    chunks = {run: [{RENAMED_METRICS.get(k, k): v for k, v in rec.items()} for rec in lines]
+              for run, lines in ref["chunks"].items()}
+    return {"chunks": chunks, "eval": ref["eval"]}
 
 
 def differences(want, got, path: str = "") -> list[str]:
@@ -119,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         for name in names:
             with tempfile.TemporaryDirectory() as tmp:
                 got = run_case(ref[name]["config"], tmp)
-            bad += differences({k: ref[name][k] for k in ("chunks", "eval")}, got, name)
+            bad += differences(renamed(ref[name]), got, name)
         print("\n".join(bad) if bad else "identical")
         return 1 if bad else 0
     ref = {}
