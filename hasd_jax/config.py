@@ -10,17 +10,17 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-METHODS = ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl", "cdp")
-FEEDBACK_METHODS = ("hasd", "ahasd", "smerl_pbrl", "cdp")  # those with a reward model learned from preferences
+from hasd_jax.errors import ConfigError
+from hasd_jax.methods import METHODS as _REGISTRY
+
+METHODS = tuple(_REGISTRY)
+FEEDBACK_METHODS = tuple(n for n, m in _REGISTRY.items() if m.reward_model)  # a reward model learned from preferences
+GOAL_METHODS = tuple(n for n, m in _REGISTRY.items() if m.goals)  # an exploration phase, then goal skills (CDP)
 SELECTIONS = ("uniform", "disagreement", "entropy")
 REWARD_INPUTS = ("state_action", "next_state")
 PRESETS = ("quick", "paper", "fast")
 FAST_ENVS = 16  # envs per run in the `fast` preset
 AHASD_ALPHAS = (1.0, 0.5, 0.2, 0.1, 0.0)
-
-
-class ConfigError(ValueError):
-    """A bad user value; the CLI prints its message as one line and exits with code 2."""
 
 
 @dataclass(frozen=True)
@@ -183,7 +183,7 @@ class TrainConfig:
     @property
     def run_alphas(self) -> tuple[float, ...]:
         """The alpha of each vmapped run group (HaSD sweeps them; others ignore alpha)."""
-        return tuple(self.alphas) if self.method in ("hasd",) else (0.0,)
+        return tuple(self.alphas) if self.method in _REGISTRY and _REGISTRY[self.method].alpha_axis else (0.0,)
 
     @property
     def run_budgets(self) -> tuple[int, ...]:
@@ -329,7 +329,7 @@ def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick",
         raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     values = {"paper": paper_preset, "fast": fast_preset, "quick": quick_preset}[preset](env)
     values.update(env=env, method=method, preset=preset)
-    if method == "cdp":
+    if method in GOAL_METHODS:
         values.update(cdp_preset(preset, {**values, "steps": overrides.get("steps") or values["steps"]}))
     nested: dict[str, dict[str, Any]] = {}
     for k, v in overrides.items():
@@ -446,7 +446,7 @@ def validate(cfg: TrainConfig) -> None:
            "cdp.lr must be > 0, cdp.commitment and cdp.pref_weight >= 0")
     _check(c.fit_samples >= c.codes, "cdp.fit_samples must be at least cdp.codes")
     _check(c.knn < c.fit_batch and c.knn < cfg.sac.batch_size, "cdp.knn must be below sac.batch_size and cdp.fit_batch")
-    if cfg.method == "cdp":
+    if cfg.method in GOAL_METHODS:
         _check(cfg.skill.z_dim >= 2, "cdp maps z to a code by the angle of its first two dims: "
                                      "skill.z_dim must be >= 2")
         _check(0 < c.switch < cfg.steps, f"cdp.switch must be in (0, steps), got {c.switch}")

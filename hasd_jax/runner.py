@@ -28,7 +28,7 @@ import numpy as np
 from hasd_jax import evaluate, plots, preference, probe, sharding
 from hasd_jax.config import ConfigError, TrainConfig, config_from_dict
 from hasd_jax.methods import get_method
-from hasd_jax.train import RunInputs, Trainer, make_trainer, run_inputs, run_table, summarise
+from hasd_jax.train import RESTORABLE_FIELDS, RunInputs, Trainer, make_trainer, run_inputs, run_table, summarise
 
 
 class RunFailed(RuntimeError):
@@ -37,7 +37,7 @@ class RunFailed(RuntimeError):
 
 def run_name(cfg: TrainConfig, r: dict) -> str:
     """s<seed>, then _a<alpha> for HaSD and _b<budget> in a group with a budget axis."""
-    return (f"s{r['seed']}" + (f"_a{r['alpha']:g}" if cfg.method == "hasd" else "")
+    return (f"s{r['seed']}" + (f"_a{r['alpha']:g}" if get_method(cfg.method).alpha_axis else "")
             + (f"_b{r['budget']}" if "budget" in r else ""))
 
 
@@ -249,7 +249,7 @@ def restore_checkpoint(group: str, abstract: Any, fresh: Callable[[list[int]], l
 
 
 # -----------------------------------------------------------------------------------------
-def _finite_report(states, log: dict) -> str | None:
+def _finite_report(trainer, states, log: dict) -> str | None:
     """Name the first module with a non-finite parameter or loss, or None.
 
     A NaN loss makes its gradients and so its parameters NaN, so checking parameters catches it
@@ -261,8 +261,8 @@ def _finite_report(states, log: dict) -> str | None:
         modules.append(("reward model", None, states.reward.params))
     if states.disc is not None:
         modules.append(("discriminator", "disc_loss", states.disc.params))
-    if getattr(states, "cdp", None) is not None:
-        modules.append(("VQ-VAE", "vq_loss", states.cdp.params))
+    if states.extra is not None and trainer.method.extra_module is not None:
+        modules.append((*trainer.method.extra_module, states.extra.params))
     for name, loss_key, params in modules:
         if loss_key is not None and np.any(np.isinf(np.asarray(log.get(loss_key, []), np.float64))):
             return f"{name} loss is not finite"
@@ -430,7 +430,7 @@ def train_group(group: str, resume: bool = False, progress: bool = True, stop_af
         elapsed = time.time() - t0
         step += n
         log = summarise(m, step * cfg.num_envs)
-        bad = _finite_report(states, log)
+        bad = _finite_report(trainer, states, log)
         if bad is not None:
             for r in runs if writer else ():
                 _append_jsonl(os.path.join(group, r["name"], "metrics.jsonl"),
@@ -537,7 +537,7 @@ def _reward_agreement(trainer: Trainer, states: Any, runs: int) -> dict[str, np.
 def _probe_alpha(trainer: Trainer, run: dict) -> float:
     """The alpha a run's probe headline uses: HaSD's own; alpha-HaSD's at the paper's HaSD alpha (its
     whole set is in probe_per_alpha); 0 for methods whose reward is not alpha * r_psi + r_DSD."""
-    if trainer.cfg.method == "hasd":
+    if trainer.method.alpha_axis:
         return float(run["alpha"])
     return probe.AHASD_ALPHA if trainer.method.alpha_input else 0.0
 
@@ -620,7 +620,7 @@ def evaluate_group(group: str, trainer: Trainer | None = None, states: Any = Non
         metrics_path = os.path.join(run_dir, eval_dir, "metrics.json")
         evaluate.write_json(metrics_path, _keep_earlier_alphas(metrics_path, metrics, cfg.eval_skills))
         # HaSD runs differ only by alpha, so the title names it (as the run name does)
-        run_alpha = r["alpha"] if cfg.method == "hasd" else None
+        run_alpha = r["alpha"] if trainer.method.alpha_axis else None
         shown = [a if a is not None else run_alpha for a, _ in parts]
         titles = [cfg.method if a is None else f"{cfg.method} alpha={a:g}" for a in shown]
         box = [p["box_xy"] for _, p in parts] if "box_xy" in merged else None

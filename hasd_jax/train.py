@@ -4,13 +4,16 @@ UTD SAC+TQC updates, all inside one jitted `lax.scan`, vmapped over runs (alpha 
 The global step is carried *outside* the vmap, so the branch predicates that depend on it only
 (episode end, feedback session, learning start) stay real `lax.cond`s under vmap instead of being
 turned into selects that would run the expensive branch every step.
+
+A method (`hasd_jax.methods`) is a plug-in: the trainer builds the modules its flags ask for, and the
+method composes the reward, keeps its own extra state and does its own scheduled work.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
 from functools import partial
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -22,11 +25,16 @@ from envs_mjx import teachers
 from hasd_jax import preference, replay, tqc
 from hasd_jax.config import ConfigError, TrainConfig
 from hasd_jax.methods import Method, get_method
-from hasd_jax.skills import cdp, diayn, lsd
+from hasd_jax.methods.base import episode_end
+from hasd_jax.skills import diayn, lsd
+
+Teacher = Callable[[dict], jax.Array]  # per-step features -> per-step reward (envs_mjx.teachers)
 
 
 @struct.dataclass
 class RunState:
+    """One run's whole training state; checkpoints store its leaves by name (`hasd_jax.checkpoint`)."""
+
     key: jax.Array
     env: Any  # env State batched over num_envs
     z: jax.Array  # (E, z_dim) skill of the current episodes
@@ -37,19 +45,21 @@ class RunState:
     sac: tqc.SACState
     phi: lsd.PhiState
     reward: Any  # preference.RewardState or None
-    disc: Any  # diayn.DiscState or None
-    run_alpha: jax.Array  # HaSD's fixed alpha for this run
-    cdp: Any = None  # cdp.VQState (CDP's goals) or None
-    # int32: this run's queries per feedback session (its budget's). Last, so that every older leaf
-    # keeps its position in the checkpoint (runner.restore_checkpoint fills it in for older ones).
-    run_queries: Any = None
     # (C, T) r_psi(s_t, a_t) of every stored transition under the current reward model (reward-model
     # methods; None otherwise): written for each episode as it ends and rewritten for the whole buffer
     # after each session, as PEBBLE relabels its buffer. r_psi changes only at sessions, so this
     # gives the updates the same reward as evaluating the ensemble on every sampled batch, which at
-    # the paper preset costs about 30 % of the TQC updates' own work. Kept beside the buffer, not in
-    # it, and last, for the same reason as run_queries.
-    pref: Any = None
+    # the paper preset costs about 30 % of the TQC updates' own work. Kept beside the buffer, not in it.
+    pref: Any
+    disc: Any  # diayn.DiscState or None
+    extra: Any  # the method's own state (CDP: cdp.VQState) or None
+    run_alpha: jax.Array  # HaSD's fixed alpha for this run
+    run_queries: jax.Array  # int32: this run's queries per feedback session (its budget's)
+
+
+# Leaves a checkpoint may lack, taken from a fresh init of the group (`runner.restore_states`): the
+# per-run query count and the stored r_psi (which is relabelled from the restored reward model).
+RESTORABLE_FIELDS = ("run_queries", "pref")
 
 
 @struct.dataclass
@@ -62,18 +72,17 @@ class RunInputs:
     queries: jax.Array  # int32: queries per feedback session
 
 
-def resolve_teacher(name: str, env) -> Any:
-    """The simulated teacher: '' means the env's own ground truth.
-
-    'human' labels come from a person at chunk boundaries (runner.py); the ground truth is kept as
-    the module's teacher only for diagnostics.
-    """
+def default_teacher(name: str, env: Any) -> Teacher:
+    """The simulated teacher `feedback.teacher` names: '' is the env's own ground truth, a name or
+    'module:function' one of `envs_mjx.teachers`. 'human' labels come from a person between chunks
+    (`hasd_jax.runner`), so the ground truth stays the module's teacher for diagnostics only. A saved
+    reward model ('learned:<path>') is loaded by the caller (`hasd_jax.labeling.learned.teacher_for`)
+    and handed to `make_trainer`."""
     if name == "human":
         return teachers.get_teacher(env.room.teacher)
     if name.startswith("learned:"):
-        from hasd_jax.labeling.learned import load_learned_teacher
-
-        return load_learned_teacher(name.split(":", 1)[1])
+        raise ConfigError(f"feedback.teacher {name!r} is a saved reward model: load it with "
+                          "hasd_jax.labeling.learned.teacher_for and pass it as the trainer's teacher")
     return teachers.get_teacher(name or env.room.teacher)
 
 
@@ -82,11 +91,11 @@ class Trainer:
     """Everything static about a run group; `init` and `chunk` are the pure, jittable parts."""
 
     cfg: TrainConfig
-    env: Any
+    env: envs_mjx.SkillEnv
     method: Method
     sac_m: tqc.SACModules
     phi_m: lsd.PhiModules
-    rew_m: Any
+    rew_m: Any  # preference.RewardModules, or None without a reward model
     obs_dim: int
     act_dim: int
     horizon: int
@@ -95,21 +104,19 @@ class Trainer:
     random_until: int  # scan steps with uniform random actions
     uses_phi: bool  # LSD's phi is trained
     uses_disc: bool  # DIAYN's discriminator is trained
-    gt_teacher: Any  # the env's ground-truth reward (SMERL's complete information)
-    vq_m: Any = None  # CDP's VQ-VAE modules
-    switch_step: int = -1  # CDP: scan step at which the goals are fit
+    gt_teacher: Teacher  # the env's ground-truth reward (SMERL's complete information, diagnostics)
+    extra_m: Any = None  # static modules of the method's extra state (CDP: its VQ-VAE and switch step)
 
     # -------------------------------------------------------------------------------------
     def policy_obs(self, obs: jax.Array, z: jax.Array, alpha: jax.Array) -> jax.Array:
-        parts = [obs, cdp.skill_input(z, self.cfg.cdp.codes) if self.method.goals else z]
+        parts = [obs, self.method.skill_input(self.cfg, z)]
         if self.method.alpha_input:
             parts.append(alpha[..., None])
         return jnp.concatenate(parts, -1)
 
     @property
     def policy_obs_dim(self) -> int:
-        skill = self.cfg.cdp.codes if self.method.goals else self.cfg.skill.z_dim
-        return self.obs_dim + skill + int(self.method.alpha_input)
+        return self.obs_dim + self.method.skill_dim(self.cfg) + int(self.method.alpha_input)
 
     def _draw_episode(self, key: jax.Array, run_alpha: jax.Array):
         E = self.cfg.num_envs
@@ -137,12 +144,12 @@ class Trainer:
                                          preference.input_dim(cfg.feedback, self.obs_dim, self.act_dim))
                   if self.method.reward_model else None)
         disc = diayn.init_disc(self.phi_m, jax.random.fold_in(k_phi, 1)) if self.uses_disc else None
-        vq = cdp.init_vq(self.vq_m, jax.random.fold_in(k_phi, 2)) if self.method.goals else None
+        extra = self.method.init_extra(self, jax.random.fold_in(k_phi, 2))
         zeros = jnp.zeros((cfg.num_envs,))
         pref = jnp.zeros(buf.action.shape[:2], jnp.float32) if self.method.reward_model else None
         return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
-                        sac=sac, phi=phi, reward=reward, disc=disc, run_alpha=jnp.asarray(run.alpha, jnp.float32),
-                        cdp=vq, run_queries=jnp.asarray(run.queries, jnp.int32), pref=pref)
+                        sac=sac, phi=phi, reward=reward, pref=pref, disc=disc, extra=extra,
+                        run_alpha=jnp.asarray(run.alpha, jnp.float32), run_queries=jnp.asarray(run.queries, jnp.int32))
 
     def episode_r_psi(self, reward_params, buf: replay.Replay, slot: jax.Array) -> jax.Array:
         """(T,) the policy's r_psi of each transition of the episode in `slot`."""
@@ -165,7 +172,8 @@ class Trainer:
 
     # -------------------------------------------------------------------------------------
     def reward_parts(self, rs: RunState, batch: dict) -> dict:
-        """Every reward term a method may combine, computed at sample time from current modules."""
+        """Every reward term the method combines, computed at sample time from current modules: the
+        shared modules' (r_DSD, r_psi, r_DIAYN), then the method's own."""
         shape = batch["obs"].shape[:-1]
         flat = lambda x: x.reshape((-1, x.shape[-1]))  # noqa: E731
         parts = {}
@@ -178,39 +186,8 @@ class Trainer:
         if self.uses_disc:
             parts["diayn"] = diayn.diayn_reward(self.phi_m, rs.disc.params, flat(batch["next_obs"]),
                                                 flat(batch["z"])).reshape(shape)
-        if self.method.name.startswith("smerl"):
-            cfg = self.cfg
-            parts["bonus"] = parts["diayn"] if cfg.smerl_bonus == "diayn" else parts["dsd"]
-            parts["weight"] = jnp.asarray(cfg.smerl_weight, jnp.float32)
-            if self.method.needs_gt:
-                parts["gt"] = self.gt_teacher(batch["feats"])
-                best = self.env.room.alignment_bounds[1]  # R*: the env's simulated optimum
-                parts["ep_return"] = batch["ep_return"]
-            else:
-                pr = jnp.where(replay.complete_mask(rs.buf), rs.buf.pred_return, -jnp.inf)
-                best = jnp.max(pr)  # R_hat*: the best predicted episode return in the buffer
-                parts["pred_return"] = batch["pred_return"]
-            parts["threshold"] = best - cfg.smerl_epsilon * jnp.abs(best)
-        if self.method.goals:
-            c = self.cfg.cdp
-            x_next = lsd.phi_input(self.phi_m, batch["next_obs"])  # the dims phi would see (Nav2D: x, y)
-            parts["explore"] = cdp.knn_bonus(x_next, c.knn)  # k-NN over each batch of the sample
-            parts["goal"] = cdp.goal_reward(rs.cdp.goals, x_next, cdp.code_index(batch["z"], c.codes))
-            parts["goal_phase"] = rs.cdp.fitted
-            parts["pref_weight"] = jnp.where(rs.reward.sessions > 0, c.pref_weight, 0.0)
+        parts.update(self.method.reward_parts(self, rs, batch, parts))
         return parts
-
-    def fit_goals(self, rs: RunState, key: jax.Array):
-        """CDP's switch: score sampled buffer transitions with r_psi, fit the VQ-VAE on the next states
-        above beta, decode the goals, and (by default) start a fresh SAC for the goal skills."""
-        c = self.cfg.cdp
-        k_data, k_fit, k_sac = jax.random.split(key, 3)
-        b = replay.sample_transitions(rs.buf, k_data, (c.fit_samples,))
-        score = rs.pref[b["slot"], b["t"]]  # the stored r_psi of the sampled (completed) transitions
-        vq = cdp.fit(self.vq_m, rs.cdp, lsd.phi_input(self.phi_m, b["next_obs"]), score, k_fit)
-        sac = (tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, self.cfg.sac.init_log_temperature)
-               if c.reset_sac else rs.sac)
-        return sac, vq
 
     def _update(self, rs: RunState, key: jax.Array):
         cfg = self.cfg
@@ -247,9 +224,7 @@ class Trainer:
         sac, sm = tqc.update_block(self.sac_m, rs.sac, sac_batch, r, k_sac, cfg.sac.policy_delay)
         metrics.update(sm)
         metrics["policy_reward"] = jnp.mean(r)
-        if self.method.goals:
-            metrics.update(explore_reward=jnp.mean(parts["explore"]), goal_reward=jnp.mean(parts["goal"]),
-                           cdp_kept=rs.cdp.kept, vq_loss=rs.cdp.loss)
+        metrics.update(self.method.update_metrics(rs, parts))
         return (sac, phi, disc), metrics
 
     def _no_update(self, rs: RunState, key: jax.Array):
@@ -329,16 +304,6 @@ class Trainer:
         reward, pref, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.pref, rs.buf.pred_return), rs.reward)
         return rs.replace(reward=reward, pref=pref, buf=rs.buf.replace(pred_return=pred))
 
-    @partial(jax.named_call, name="switch")
-    def _switch(self, rs: RunState, step: jax.Array, key: jax.Array) -> RunState:
-        """CDP's goal fit at its switch step (an episode's last step; the predicate is the unbatched
-        step, so it stays a real cond under vmap)."""
-        if not self.method.goals:
-            return rs
-        sac, vq = jax.lax.cond(step == self.switch_step, lambda: self.fit_goals(rs, jax.random.fold_in(key, 1)),
-                               lambda: (rs.sac, rs.cdp))
-        return rs.replace(sac=sac, cdp=vq)
-
     def _learn(self, rs: RunState, key: jax.Array, updates):
         """The phi / discriminator / SAC updates: a cond on the traced `updates`, or none when static."""
         if updates is True:
@@ -350,36 +315,29 @@ class Trainer:
         sac, phi, disc = mods
         return rs.replace(sac=sac, phi=phi, disc=disc), metrics
 
-    def step(self, rs: RunState, step: jax.Array):
-        """One env step of one run at any scan step (`step` is unbatched): the general path, with
-        the episode end, feedback and learning start decided by conds on `step`."""
-        rs, (k_ep, k_fb, k_upd) = self._collect(rs, step)
-        rs, ep_metrics = self._turn_over(rs, step % self.horizon == self.horizon - 1, k_ep)
-        rs = self._feedback(rs, step, k_fb)
-        rs = self._switch(rs, step, k_fb)
-        rs, upd_metrics = self._learn(rs, k_upd, step >= self.update_start)
-        return rs, {**ep_metrics, **upd_metrics}
+    def step(self, rs: RunState, step: jax.Array, last: bool | None = None, updates: bool | None = None):
+        """One env step of one run (`step` is unbatched): act and store, then at an episode's last step
+        the turn-over, the feedback session and the method's scheduled work, then the updates.
 
-    def _inner_step(self, rs: RunState, step: jax.Array, updates: bool):
-        """A step known (statically) not to end an episode and to update or not: no cond at all."""
-        rs, (_, _, k_upd) = self._collect(rs, step)
-        rs, upd_metrics = self._learn(rs, k_upd, updates)
-        nan = jnp.full((), jnp.nan)
-        return rs, {"episode_return": nan, "episode_cost": nan, **upd_metrics}
-
-    def _final_step(self, rs: RunState, step: jax.Array, updates: bool):
-        """An episode's last step: turn-over without a cond, the feedback cond, then the updates."""
+        `last` (this is an episode's last step) and `updates` (past the learning start) are static
+        where the caller knows them (the episode scan of `chunk`): then there is no cond for them at all.
+        None decides them by conds on `step` (the general per-step path)."""
         rs, (k_ep, k_fb, k_upd) = self._collect(rs, step)
-        rs, ep_metrics = self._turn_over(rs, True, k_ep)
-        rs = self._feedback(rs, step, k_fb)
-        rs = self._switch(rs, step, k_fb)
-        rs, upd_metrics = self._learn(rs, k_upd, updates)
+        if last is False:
+            nan = jnp.full((), jnp.nan)
+            ep_metrics = {"episode_return": nan, "episode_cost": nan}
+        else:
+            rs, ep_metrics = self._turn_over(rs, True if last else step % self.horizon == self.horizon - 1, k_ep)
+            rs = self._feedback(rs, step, k_fb)
+            with jax.named_scope("switch"):
+                rs = self.method.scheduled(self, rs, step, k_fb)
+        rs, upd_metrics = self._learn(rs, k_upd, step >= self.update_start if updates is None else updates)
         return rs, {**ep_metrics, **upd_metrics}
 
     def _episode(self, states: RunState, step0: jax.Array, updates: bool):
         """One whole episode of every run: T - 1 cond-free steps, then the final step."""
-        inner = jax.vmap(partial(self._inner_step, updates=updates), in_axes=(0, None))
-        final = jax.vmap(partial(self._final_step, updates=updates), in_axes=(0, None))
+        inner = jax.vmap(partial(self.step, last=False, updates=updates), in_axes=(0, None))
+        final = jax.vmap(partial(self.step, last=True, updates=updates), in_axes=(0, None))
 
         layout = []
 
@@ -450,7 +408,7 @@ class Trainer:
 
     @property
     def human(self) -> bool:
-        """Labels from a person: sessions run between chunks (runner.py), not inside the scan."""
+        """Labels from a person: sessions run between chunks (`hasd_jax.runner`), not inside the scan."""
         return self.method.reward_model and self.cfg.feedback.teacher == "human"
 
     def propose(self, states: RunState, key: jax.Array):
@@ -474,25 +432,27 @@ class Trainer:
         return jax.jit(self.init_runs), jax.jit(self.chunk, static_argnums=2, donate_argnums=0)
 
 
-def make_trainer(cfg: TrainConfig) -> Trainer:
+def make_trainer(cfg: TrainConfig, teacher: Teacher | None = None) -> Trainer:
+    """The static trainer of `cfg`'s group. `teacher` labels the simulated feedback sessions; None is
+    the one `feedback.teacher` names (`default_teacher`)."""
     env = envs_mjx.make(cfg.env, **cfg.env_kwargs())
     method = get_method(cfg.method)
     E = cfg.num_envs
     horizon = int(env.episode_length)
     obs_dim, act_dim = int(env.observation_size), int(env.action_size)
     sac_m = tqc.make_sac(cfg.sac, act_dim)
-    phi_m = lsd.make_phi(cfg.skill, obs_dim, getattr(env, "phi_mask", None))
+    phi_m = lsd.make_phi(cfg.skill, obs_dim, env.phi_mask)
     rew_m = None
     fb = ()
     if method.reward_model:
-        rew_m = preference.make_reward(cfg.group_feedback, resolve_teacher(cfg.feedback.teacher, env))
+        rew_m = preference.make_reward(cfg.group_feedback, teacher or default_teacher(cfg.feedback.teacher, env))
         f = cfg.feedback
         # A session runs at the end of the episode in which the env steps reach start + k * frequency
         # (at most one episode late), so it never needs a per-step check.
         # Sessions closer than an episode go to consecutive episode ends.
         fb = []
         for k in range(f.sessions):
-            s = _episode_end(int(math.ceil((f.start + k * f.frequency) / E)), horizon)
+            s = episode_end(int(math.ceil((f.start + k * f.frequency) / E)), horizon)
             fb.append(max(s, fb[-1] + horizon) if fb else s)
         fb = tuple(fb)
     if fb and fb[-1] >= cfg.scan_steps:
@@ -503,15 +463,10 @@ def make_trainer(cfg: TrainConfig) -> Trainer:
     # At least one complete episode in the buffer; rounded up to an episode boundary so whole
     # episodes either update at every step or at none.
     update_start = -(-max(random_until, horizon) // horizon) * horizon
-    smerl = method.name.startswith("smerl")
-    uses_disc = method.discriminator or (smerl and cfg.smerl_bonus == "diayn")
-    uses_phi = method.phi and not (smerl and cfg.smerl_bonus == "diayn")
-    vq_m = cdp.make_vq(cfg.cdp, len(phi_m.index)) if method.goals else None
-    switch_step = _episode_end(int(math.ceil(cfg.cdp.switch / E)), horizon) if method.goals else -1
     return Trainer(cfg=cfg, env=env, method=method, sac_m=sac_m, phi_m=phi_m, rew_m=rew_m, obs_dim=obs_dim,
                    act_dim=act_dim, horizon=horizon, feedback_steps=fb, update_start=update_start,
-                   random_until=random_until, uses_phi=uses_phi, uses_disc=uses_disc,
-                   gt_teacher=teachers.get_teacher(env.room.teacher), vq_m=vq_m, switch_step=switch_step)
+                   random_until=random_until, uses_phi=method.trains_phi(cfg), uses_disc=method.trains_disc(cfg),
+                   gt_teacher=teachers.get_teacher(env.room.teacher), extra_m=method.make_extra(cfg, phi_m, horizon))
 
 
 def _pack_metrics(metrics: dict) -> tuple[dict, tuple]:
@@ -540,11 +495,6 @@ def _unpack_metrics(packed: dict, meta: tuple) -> dict:
         if leaves[i] is None:
             leaves[i] = next(rest)
     return jax.tree.unflatten(treedef, leaves)
-
-
-def _episode_end(step: int, horizon: int) -> int:
-    """The first scan step >= `step` that is an episode's last step."""
-    return step + (horizon - 1 - step % horizon)
 
 
 def run_table(cfg: TrainConfig) -> list[dict]:

@@ -126,7 +126,7 @@ def test_cdp_trains_through_the_switch_and_reaches_its_goals():
     np.testing.assert_allclose(logs[-1]["policy_reward"][0], logs[-1]["goal_reward"][0], rtol=1e-5)
     actor = jax.tree.map(lambda x: x[0], states.sac.actor)
     z = jax.random.normal(jax.random.PRNGKey(5), (64, 2))
-    goals = np.asarray(states.cdp.goals[0])[np.asarray(cdp.code_index(z, 4))][:, None]
+    goals = np.asarray(states.extra.goals[0])[np.asarray(cdp.code_index(z, 4))][:, None]
     tail = slice(-25, None)  # the last third of the episode
     d_policy = np.linalg.norm(_rollout_xy(trainer, actor, z, jax.random.PRNGKey(6), False)[:, tail] - goals, axis=-1)
     d_random = np.linalg.norm(_rollout_xy(trainer, actor, z, jax.random.PRNGKey(6), True)[:, tail] - goals, axis=-1)

@@ -53,7 +53,7 @@ def test_baselines_train_in_the_same_loop(method):
     trainer, states, logs = train.train(cfg)
     assert np.isfinite(logs[-1]["critic_loss"][0]) and np.isfinite(logs[-1]["policy_reward"][0])
     assert (states.disc is not None) == (method == "diayn")
-    assert (states.cdp is not None) == (method == "cdp")
+    assert (states.extra is not None) == (method == "cdp")
     if method == "smerl_pbrl":
         done = np.asarray(states.buf.episodes[0]) - 4
         pred = np.asarray(states.buf.pred_return[0, :done])

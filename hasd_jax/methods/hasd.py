@@ -1,0 +1,21 @@
+"""HaSD and alpha-HaSD: r = alpha * r_psi + r_DSD, with a fixed alpha per run or alpha drawn per
+episode and fed to the policy and critics."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+
+from hasd_jax.methods.base import Method, Parts, hasd_reward
+
+
+@dataclass(frozen=True)
+class HaSD(Method):
+    def compose(self, parts: Parts, alpha: jax.Array) -> jax.Array:
+        return hasd_reward(parts, alpha)
+
+
+HASD = HaSD("hasd", "HaSD: alpha * r_psi + r_DSD with a fixed alpha per run", phi=True, reward_model=True,
+            alpha_axis=True)
+AHASD = HaSD("ahasd", "alpha-HaSD: alpha drawn per episode and fed to the policy and critics", phi=True,
+             reward_model=True, alpha_input=True, alpha_sampled=True)
