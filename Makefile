@@ -57,16 +57,16 @@ test: install-test  ## CPU smoke and correctness tests
 	CI=$${CI:-1} $(BIN)/python -m pytest -q -n 2 --dist loadfile tests
 
 bench: install  ## bare-TQC ceiling, full step at 1/5/25/125 runs, fast preset, Hazard-Room Point 1/256 envs (GPU)
-	$(BIN)/python -m experiments.bench --out results/bench/bench_$(shell date +%Y%m%d).json
+	$(BIN)/python -m benchmarks.bench --out results/bench/bench_$(shell date +%Y%m%d).json
 
 bench-sharding: install  ## runs/s of the Nav2D alpha grid sharded over 1..all local GPUs (docs/multi_gpu.md)
-	$(BIN)/python -m experiments.bench_sharding --out results/bench/sharding_nav2d_$(shell date +%Y%m%d).json
+	$(BIN)/python -m benchmarks.bench_sharding --out results/bench/sharding_nav2d_$(shell date +%Y%m%d).json
 
 bench-rooms: install  ## env-steps/s of every room x robot at 1 and 256 envs (run it on a GPU)
-	$(BIN)/python -m experiments.bench_rooms --compile-workers 8 --out results/bench/rooms_$(shell date +%Y%m%d).json
+	$(BIN)/python -m benchmarks.bench_rooms --compile-workers 8 --out results/bench/rooms_$(shell date +%Y%m%d).json
 
 profile: install  ## make profile [ENV=nav2d METHOD=hasd PRESET=paper SEEDS=1 (runs)]: device time per scope of the step vs bare TQC (GPU)
-	$(BIN)/python -m experiments.profile_step --env $(ENV) --method $(METHOD) --preset $(if $(filter command line,$(origin PRESET)),$(PRESET),paper) \
+	$(BIN)/python -m benchmarks.profile_step --env $(ENV) --method $(METHOD) --preset $(if $(filter command line,$(origin PRESET)),$(PRESET),paper) \
 		--runs $(SEEDS) --out results/bench/profile_$(ENV)_$(shell date +%Y%m%d).json
 
 install-cuda-aot: install  ## JAX's CUDA plugin (this JAX's version) in .venv-cuda, about 6 GB: compile for a GPU with none attached
@@ -74,12 +74,12 @@ install-cuda-aot: install  ## JAX's CUDA plugin (this JAX's version) in .venv-cu
 	$(CUDA_VENV)/bin/pip install -q -e . "jax[cuda12]==$$($(BIN)/python -c 'import jax; print(jax.__version__)')"
 
 gpu-kernels: install-cuda-aot  ## make gpu-kernels [ENV=nav2d METHOD=hasd PRESET=paper SEEDS=1]: GPU kernel launches per step vs bare TQC, no GPU needed
-	$(CUDA_VENV)/bin/python -m experiments.gpu_kernels --env $(ENV) --method $(METHOD) --runs $(SEEDS) \
+	$(CUDA_VENV)/bin/python -m benchmarks.gpu_kernels --env $(ENV) --method $(METHOD) --runs $(SEEDS) \
 		--preset $(if $(filter command line,$(origin PRESET)),$(PRESET),paper) --out results/bench/gpu_kernels_$(ENV)_$(shell date +%Y%m%d).json
 
 experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|fast|paper [STEPS=] [SEEDS=] [ROBOTS=] [BUDGETS=] [METHODS=] [STORED=1] -> results/<NAME>/<SCALE>/
 	@test -n "$(NAME)" || (echo "error: give NAME=<experiment>" >&2; exit 2)
-	$(BIN)/python -m experiments.nav2d $(NAME) --scale $(SCALE) $(if $(STEPS),--steps $(STEPS)) $(if $(filter command line,$(origin SEEDS)),--seeds $(SEEDS)) \
+	$(BIN)/python -m experiments $(NAME) --scale $(SCALE) $(if $(STEPS),--steps $(STEPS)) $(if $(filter command line,$(origin SEEDS)),--seeds $(SEEDS)) \
 		$(if $(ROBOTS),--robots $(ROBOTS)) $(if $(BUDGETS),--budgets $(BUDGETS)) $(if $(METHODS),--methods $(METHODS)) \
 		$(if $(STORED),--stored-evals)
 

@@ -2,8 +2,8 @@
 and associated costs"): a meta-controller that picks a skill each step reaches random goals; its
 goal-achievement rate (score) and hazard steps per episode (cost) per skill-discovery method.
 
-    python -m experiments.downstream nav2d_downstream --scale smoke|quick|paper
-    make experiment NAME=nav2d_downstream SCALE=quick      (experiments.nav2d hands the name over)
+    python -m experiments nav2d_downstream --scale smoke|quick|paper
+    make experiment NAME=nav2d_downstream SCALE=quick
 
 1. Skills: one vmapped group per method on `nav2d_random_start` (the paper's random start outside the
    hazards), through the public runner API like the other experiments (skill presets: smoke = the
@@ -24,40 +24,67 @@ Writes results/nav2d_downstream/<scale>/: metrics.csv (one row per method x seed
 the random and greedy references' score and cost, and `min_direction_share`: the smallest share of the
 skill box that moves the agent into one of 8 directions, `hasd_jax.downstream.direction_shares`, and
 `thinnest_direction_deg`, where that 45-degree sector starts),
-summary.csv (mean +- std over seeds, the paper's rank, and the paper's numbers beside ours),
+summary.csv (mean +- std over seeds, the paper's rank, and the paper's numbers beside ours: PAPER_TABLE),
 figure.png (goal-reaching trajectories, the same 12 episodes for every method), config.json, command.txt.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
-import shlex
 import sys
+from typing import Sequence
 
 import jax
 import numpy as np
 
+from experiments.common import record_command, scale_config, write_csv
 from hasd_jax import downstream as ds
 from hasd_jax import evaluate, plots, runner
 from hasd_jax.config import ConfigError, validate
+from hasd_jax.rundir import RunDir, write_json
 
 EXPERIMENTS = ("nav2d_downstream",)
 SKILL_ENV = "nav2d_random_start"
 METHODS = ("hasd", "lsd", "smerl_pbrl", "smerl", "diayn")  # the paper's table order
 FIGURE_EPISODES = 12
 LABELS = {"hasd": "HaSD", "lsd": "LSD", "smerl_pbrl": "SMERL+PbRL", "smerl": "SMERL", "diayn": "DIAYN"}
+# The paper's table "Comparison of baselines ... performance scores and associated costs" (9 seeds).
+PAPER_TABLE = {
+    "hasd": {"score": 98.5, "score_std": 1.0, "cost": 6.7, "cost_std": 0.5, "rank": "4 (2,2)"},
+    "lsd": {"score": 99.5, "score_std": 0.6, "cost": 12.01, "cost_std": 0.3, "rank": "5 (1,4)"},
+    "smerl_pbrl": {"score": 68.9, "score_std": 4.1, "cost": 3.86, "cost_std": 1.23, "rank": "5 (4,1)"},
+    "smerl": {"score": 75.6, "score_std": 4.0, "cost": 9.49, "cost_std": 2.0, "rank": "6 (3,3)"},
+    "diayn": {"score": 23.9, "score_std": 3.3, "cost": 23.9, "cost_std": 7.2, "rank": "10 (5,5)"},
+}
 
 
-def _skill_metrics(group: str, runs: list[dict]) -> dict:
-    """Mean coverage_norm and hazard_rate of the skills themselves (their eval/metrics.json)."""
+# Ranks as in the paper's table
+def competition_rank(values: Sequence[float], higher_better: bool) -> list[int]:
+    """1 = best; ties share the best rank of their group (1, 2, 2, 4)."""
+    v = np.asarray(values, np.float64)
+    key = -v if higher_better else v
+    return [int(1 + np.sum(key < key[i])) for i in range(len(v))]
+
+
+def method_ranks(scores: dict[str, float], costs: dict[str, float]) -> dict[str, dict[str, int]]:
+    """Per method: rank on score (higher better), on cost (lower better), and their sum (the table's
+    'Rank' column, lower better; e.g. HaSD's '4 (2,2)')."""
+    names = list(scores)
+    rs = competition_rank([scores[n] for n in names], higher_better=True)
+    rc = competition_rank([costs[n] for n in names], higher_better=False)
+    return {n: {"rank": a + b, "rank_score": a, "rank_cost": b} for n, a, b in zip(names, rs, rc)}
+
+
+def _skill_metrics(group: RunDir | str) -> dict:
+    """Mean coverage_norm and hazard_rate of the skills themselves (their stored evaluations)."""
+    rd = RunDir.of(group)
     vals = []
-    for r in runs:
-        p = os.path.join(group, r["name"], "eval", "metrics.json")
-        if os.path.isfile(p):
-            with open(p) as f:
-                vals.append(json.load(f))
+    for r in rd.load()[1]:
+        try:
+            vals.append(rd.run(r["name"]).read_eval())
+        except ConfigError:
+            pass  # not evaluated
     if not vals:
         return {}
     return {"skills_coverage_norm": float(np.mean([v["coverage_norm"] for v in vals])),
@@ -67,31 +94,27 @@ def _skill_metrics(group: str, runs: list[dict]) -> dict:
 def get_skills(method: str, scale: str, seeds: int, out: str, given: str | None, reuse: bool,
                skill_steps: int | None = None, unfinished: bool = False) -> tuple[ds.SkillSet, dict]:
     """A method's frozen skills: from `given` (a run group), a finished group of ours, or trained now."""
-    from experiments.nav2d import scale_config
-
     if given is not None:
         sk = ds.skills_from_group(given, name=method, require_complete=not unfinished)
-        return sk, {"skill_group": given, **_skill_metrics(given, runner.load_group(given)[1])}
+        return sk, {"skill_group": given, **_skill_metrics(given)}
     cfg = scale_config(scale, SKILL_ENV, method, seeds)
     if skill_steps:
         cfg = dataclasses.replace(cfg, steps=skill_steps)
         validate(cfg)
-    group = runner.group_path(out, cfg, method)
-    if reuse and os.path.isfile(os.path.join(group, "config.json")):
+    rd = RunDir.for_group(out, cfg, method)
+    if reuse and rd.exists():
         try:
-            if runner.load_group(group)[0] == cfg:
-                sk = ds.skills_from_group(group, name=method)
-                runs_meta = runner.load_group(group)[1]
-                if not _skill_metrics(group, runs_meta):
-                    runner.evaluate_group(group)  # our own group, finished but not yet evaluated
-                return sk, {"skill_group": group, **_skill_metrics(group, runs_meta)}
+            if rd.load()[0] == cfg:
+                sk = ds.skills_from_group(rd, name=method)
+                if not _skill_metrics(rd):
+                    runner.evaluate_checkpoint(rd)  # our own group, finished but not yet evaluated
+                return sk, {"skill_group": str(rd), **_skill_metrics(rd)}
         except ConfigError:
             pass  # unfinished or different: train afresh
-    group = runner.create_group(cfg, out, method, overwrite=True)
-    trainer, states = runner.train_group(group, progress=False)
-    runner.evaluate_group(group, trainer, states)
-    return ds.skills_from_states(trainer, states, method), {"skill_group": group,
-                                                            **_skill_metrics(group, runner.load_group(group)[1])}
+    rd = runner.create_group(cfg, out, method, overwrite=True)
+    trainer, states = runner.train_group(rd, cfg, progress=False)
+    evaluate.evaluate_group(rd, trainer, states)
+    return ds.skills_from_states(trainer, states, method), {"skill_group": str(rd), **_skill_metrics(rd)}
 
 
 def run_meta(sets: list[ds.SkillSet], dcfg: ds.DownstreamConfig) -> dict[str, dict]:
@@ -148,16 +171,16 @@ def tables(sets: list[ds.SkillSet], res: dict[str, dict], extra: dict[str, dict]
                          "episode_length": dcfg.episode_length, "eval_goals": dcfg.eval_goals})
     for j in sorted({r["meta_seed"] for r in rows}):
         same = [r for r in rows if r["meta_seed"] == j]
-        rk = ds.method_ranks({r["method"]: r["score"] for r in same}, {r["method"]: r["cost"] for r in same})
+        rk = method_ranks({r["method"]: r["score"] for r in same}, {r["method"]: r["cost"] for r in same})
         for r in same:
             r.update(rk[r["method"]])
     summary = []
     means = {s.name: {k: float(np.mean([r[k] for r in rows if r["method"] == s.name])) for k in ("score", "cost")}
              for s in sets}
-    rk = ds.method_ranks({m: v["score"] for m, v in means.items()}, {m: v["cost"] for m, v in means.items()})
+    rk = method_ranks({m: v["score"] for m, v in means.items()}, {m: v["cost"] for m, v in means.items()})
     for s in sets:
         mine = [r for r in rows if r["method"] == s.name]
-        paper = ds.PAPER_TABLE.get(s.name, {})
+        paper = PAPER_TABLE.get(s.name, {})
         r = rk[s.name]
         summary.append({
             "method": s.name, "seeds": len(mine),
@@ -207,8 +230,6 @@ def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[s
                unfinished: bool = False) -> list[dict]:
     import envs_mjx
 
-    from experiments.nav2d import write_csv
-
     dcfg = ds.make_downstream_config(scale, steps=meta_steps, seed=meta_seed)
     out = os.path.join(runs, "experiments", "nav2d_downstream", scale)
     sets, extra = [], {}
@@ -220,11 +241,10 @@ def experiment(scale: str, seeds: int, results: str, runs: str, methods: tuple[s
     rows, summary = tables(sets, res, extra, dcfg)
     write_csv(os.path.join(results, "metrics.csv"), rows)
     write_csv(os.path.join(results, "summary.csv"), summary)
-    evaluate.write_json(os.path.join(results, "config.json"),
-                        {"downstream": dcfg.to_dict(), "skills": {s.name: {"env": s.env, "steps": s.steps,
-                                                                           "seeds": list(s.seeds),
-                                                                           "group": extra[s.name]["skill_group"]}
-                                                                  for s in sets}})
+    skills = {s.name: {"env": s.env, "steps": s.steps, "seeds": list(s.seeds), "group": extra[s.name]["skill_group"]}
+              for s in sets}
+    # the results folder's config.json, not a run directory's
+    write_json(os.path.join(results, "config.json"), {"downstream": dcfg.to_dict(), "skills": skills})
     os.makedirs(out, exist_ok=True)  # not there yet when every method's skills were given
     np.savez_compressed(os.path.join(out, "downstream_eval.npz"),
                         **{f"{m}_{p}_{k}": np.asarray(v) for m, d in res.items() for p in ds.POLICIES
@@ -239,13 +259,13 @@ def _parse_given(items: list[str]) -> dict[str, str]:
         if "=" not in item:
             raise ConfigError(f"--skills takes METHOD=RUN_GROUP_DIR, got {item!r}")
         m, g = item.split("=", 1)
-        if not os.path.isfile(os.path.join(g, "config.json")):
-            raise ConfigError(f"--skills {m}: no run group at {g} (missing config.json)")
+        if not RunDir(g).exists():
+            raise ConfigError(f"--skills {m}: no run group at {g}")
         given[m] = g
     return given
 
 
-def main(argv: list[str] | None = None, prog: str = "experiments.downstream") -> int:
+def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -278,8 +298,7 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
         seeds = a.seeds or {"smoke": 1, "quick": 2, "paper": 9}[a.scale]
         results = a.results or os.path.join("results", a.name, a.scale)
         os.makedirs(results, exist_ok=True)
-        with open(os.path.join(results, "command.txt"), "w") as f:
-            f.write(f"python -m {prog} " + shlex.join(argv) + "\n")
+        record_command(results, prog, argv)
         summary = experiment(a.scale, seeds, results, a.runs, methods, given, a.reuse_skills, a.steps,
                              a.skill_steps, a.meta_seed, a.unfinished_skills)
     except ConfigError as e:

@@ -1,168 +1,38 @@
-"""The paper's Nav2D experiments, one entry each: `python -m experiments.nav2d NAME --scale smoke|quick|paper`.
+"""The paper's Nav2D experiments: `python -m experiments NAME --scale smoke|quick|fast|paper`
+(experiments/registry.py lists them).
 
-Each writes results/<name>/: metrics.csv (one row per run and evaluated alpha), figure.png, and
+Each writes results/<name>/<scale>/: metrics.csv (one row per run and evaluated alpha), figure.png, and
 command.txt (the exact command). Runs go through the public runner API (one vmapped group per
 method/setting), so every run directory is a normal one under --runs.
 
 Scales: `smoke` (minutes, for the tests; the budget grids shrink to two budgets), `quick` (the CPU
 preset), `fast` and `paper` (those presets; a GPU). Experiments of one scale share their run groups
-under runs/experiments/<scale>/: a group already trained with the same config is re-evaluated, not
-retrained (nav2d_pareto after nav2d_skill_sets trains only alpha-HaSD).
+(experiments/common.py).
 """
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import os
-import shlex
 import sys
 from typing import Any
 
 import numpy as np
 
-from hasd_jax import evaluate, plots, runner
+from experiments.common import SCALES, prepare_results, scale_config, skills_panels, stored_eval, train_eval, write_csv
+from hasd_jax import evaluate, plots
 from hasd_jax.cli import parse_numbers
-from hasd_jax.config import SELECTIONS, ConfigError, make_config
-from hasd_jax.methods import get_method
+from hasd_jax.config import SELECTIONS, ConfigError
 
-SMOKE = {"sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden": (32, 32), "sac.batch_size": 64,
-         "sac.learning_starts": 1000, "feedback.start": 1500, "feedback.frequency": 600, "feedback.sessions": 4,
-         "feedback.queries": 16, "feedback.max_epochs": 10, "chunk": 6000, "buffer_size": 100_000,
-         "eval_skills": 100}
-SMOKE_STEPS = 4800
-# CDP asks all its labels before its switch (smoke: 600..1800, switch at 2400 of 4800 steps).
-CDP_SMOKE = {"feedback.start": 600, "feedback.frequency": 400, "cdp.switch": 2400, "cdp.fit_samples": 4000}
 ALL_METHODS = ("diayn", "lsd", "cdp", "smerl", "smerl_pbrl", "hasd")
 BUDGETS = (40, 80, 160, 320, 640, 1280)
 SELECTION_BUDGETS = (40, 160, 640)
 SMOKE_BUDGETS = (40, 160)  # the smoke scale (CI) runs two budgets of each grid
 
 
-def scale_config(scale: str, env: str, method: str, seeds: int, steps: int | None = None,
-                 smoke: dict[str, Any] | None = None, **overrides: Any):
-    """An experiment's config at a scale: `smoke` is the quick preset shrunk to `smoke` (default: the
-    Nav2D smoke values), the other scales are their presets, with `steps` in place of the preset's."""
-    if scale == "smoke":
-        if steps is not None:
-            raise ValueError("--steps applies to the quick, fast and paper scales (smoke has its own)")
-        if smoke is None:
-            smoke = {"steps": SMOKE_STEPS, "num_envs": 8, **SMOKE, **(CDP_SMOKE if method == "cdp" else {})}
-        return make_config(env, method, "quick", seeds=seeds, **{**smoke, **overrides})
-    return make_config(env, method, scale, seeds=seeds, **({"steps": steps} if steps else {}), **overrides)
-
-
 def budget_tag(method: str, selection: str, budgets: tuple[int, ...]) -> str:
     """The group of one method and selection rule with these budgets on its run axis, e.g.
     hasd_uniform_b40-160: the budgets are in the name, so grids of other budgets never share a directory."""
     return f"{method}_{selection}_b" + "-".join(map(str, budgets))
-
-
-DONE = "experiment_done.json"
-
-
-def _holds(group: str, cfg, marker: str) -> bool:
-    """`group` has `marker` (a file or folder) and was made with this exact config."""
-    if not os.path.exists(os.path.join(group, marker)):
-        return False
-    try:
-        return runner.load_group(group)[0] == cfg
-    except Exception:  # a broken or foreign directory is retrained
-        return False
-
-
-def _trained(group: str, cfg) -> bool:
-    """A group an earlier experiment trained to the end with this exact config."""
-    return _holds(group, cfg, DONE)
-
-
-def _resumable(group: str, cfg) -> bool:
-    """A group cut before its end (a GPU call's time limit) with this exact config and a checkpoint:
-    the next call of the same experiment continues it instead of starting over."""
-    return _holds(group, cfg, "checkpoints")
-
-
-def train_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
-    """Train one vmapped group (or reuse it: experiments share their runs, so e.g. nav2d_pareto
-    after nav2d_skill_sets trains only alpha-HaSD) and evaluate it; one row per (run, alpha).
-    A group cut mid-run with the same config is resumed from its last checkpoint."""
-    group = runner.group_path(out, cfg, tag)
-    if _trained(group, cfg):
-        print(f"reusing {group}", flush=True)
-        res = runner.evaluate_group(group, alphas=alphas)
-    else:
-        resume = _resumable(group, cfg)
-        if resume:
-            print(f"resuming {group}", flush=True)
-        else:
-            group = runner.create_group(cfg, out, tag, overwrite=True)
-        trainer, states = runner.train_group(group, resume=resume, progress=False)
-        res = runner.evaluate_group(group, trainer, states, alphas=alphas)
-        evaluate.write_json(os.path.join(group, DONE), {"steps": cfg.steps})
-    return _rows(res, tag, cfg, group)
-
-
-def stored_eval(out: str, tag: str, cfg, alphas=None) -> list[dict]:
-    """`train_eval`'s rows from a group trained and evaluated earlier, read from its runs' stored
-    eval/metrics.json instead of re-evaluated: for groups trained on a GPU whose checkpoints did not
-    come back. Never trains; a group that is missing, unfinished, made with another config or
-    evaluated without one of `alphas` is a ConfigError naming it."""
-    group = runner.group_path(out, cfg, tag)
-    if not _trained(group, cfg):
-        raise ConfigError(f"{group}: no finished group with this config to read (--stored-evals never trains)")
-    _, runs = runner.load_group(group)
-    wanted = runner.eval_alphas(cfg, alphas)  # what evaluate_group would have evaluated
-    res = {}
-    for r in runs:
-        path = os.path.join(group, r["name"], "eval", "metrics.json")
-        try:
-            with open(path) as f:
-                m = json.load(f)
-        except (OSError, ValueError) as e:
-            raise ConfigError(f"{path}: no readable stored evaluation ({e})") from None
-        if wanted is not None:
-            per = m.get("per_alpha", {})
-            missing = [a for a in wanted if f"{a:g}" not in per]
-            if missing:
-                raise ConfigError(f"{path}: evaluated without alpha {missing[0]:g}")
-            m = {**m, "per_alpha": {f"{a:g}": per[f"{a:g}"] for a in wanted}}
-        res[r["name"]] = m
-    print(f"using the stored evaluation of {group}", flush=True)
-    return _rows(res, tag, cfg, group)
-
-
-def _rows(res: dict[str, dict], tag: str, cfg, group: str) -> list[dict]:
-    """One CSV row per (run, evaluated alpha) of `runner.evaluate_group`'s result (with the run's
-    `budget` in a group with a budget axis)."""
-    rows = []
-    for name, m in res.items():
-        base = {"tag": tag, "run": name, "method": cfg.method, "env": cfg.env, "seed": m["seed"], "steps": cfg.steps,
-                **{k: m[k] for k in REWARD_MODEL_KEYS + ("budget",) if k in m},  # one reward model per run
-                **{k: v for k, v in m.items() if k.startswith("probe_") and not isinstance(v, dict)}}
-        if "per_alpha" in m:
-            for a, pm in m["per_alpha"].items():
-                rows.append({**base, "alpha": float(a), **_scalars(pm), "group": group})
-        else:
-            rows.append({**base, "alpha": m["alpha"], **_scalars(m), "group": group})
-    return rows
-
-
-REWARD_MODEL_KEYS = ("rpsi_pair_agreement", "rpsi_return_corr")  # runner.evaluate_group, methods with r_psi
-
-
-def _scalars(m: dict) -> dict:
-    keys = ("coverage", "coverage_norm", "alignment", "alignment_norm", "hazard_rate", "skills_in_hazard")
-    extra = ("agent_coverage",)  # Push-Room: `coverage` is the box's, this the agent's
-    return {**{k: m[k] for k in keys}, **{k: m[k] for k in extra if k in m}}
-
-
-def write_csv(path: str, rows: list[dict]) -> None:
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
 
 
 def pareto_figure(path: str, rows: list[dict], label_key: str = "label", title: str = "") -> float:
@@ -214,34 +84,6 @@ def hypervolume_figure(path: str, hv_rows: list[dict]) -> None:
     ax.legend(fontsize=7)
     fig.tight_layout()
     plots._save(fig, path)
-
-
-def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
-    """One skills panel per row (its first-seed rollouts, filtered by alpha where given). Groups read
-    with --stored-evals have no rollouts here (they stayed on the GPU machine); their runs' own
-    plots/skills.png are tiled instead, one per run."""
-    import envs_mjx
-
-    if not all(os.path.isfile(os.path.join(r["group"], r["run"], "eval", "rollouts.npz")) for r in rows):
-        # one image per run; an alpha-input run's image already has a panel per alpha
-        runs = list(dict.fromkeys(
-            (os.path.join(r["group"], r["run"], "plots", "skills.png"),
-             f"{r['method']} {r['env']}, seed {r['seed']}" if get_method(r["method"]).alpha_input
-             else f"{r[title_key]}, seed {r['seed']}")  # the image has its own title; say which seed it is
-            for r in rows))
-        missing = [png for png, _ in runs if not os.path.isfile(png)]
-        if missing:
-            raise ConfigError(f"{missing[0]}: neither rollouts nor a skills plot to draw {path} from")
-        plots.image_grid(path, [png for png, _ in runs], [t for _, t in runs])
-        return
-    panels = []
-    room = None
-    for r in rows:
-        roll = evaluate.load_rollouts(os.path.join(r["group"], r["run"], "eval", "rollouts.npz"))
-        sel = np.isclose(roll["alpha"], r["alpha"]) if "alpha" in roll and np.ptp(roll["alpha"]) > 0 else slice(None)
-        panels.append((f"{r[title_key]}", roll["agent_xy"][sel], roll["z"][sel]))
-        room = envs_mjx.make(r["env"]).room
-    plots.skills_figure(path, panels, room)
 
 
 def experiment(name: str, scale: str, seeds: int, results: str, runs: str, steps: int | None = None,
@@ -323,42 +165,13 @@ EXPERIMENTS = ("nav2d_skill_sets", "nav2d_alpha", "nav2d_pareto", "nav2d_budget"
                "nav2d_alpha_generalisation", "nav2d_query_selection")
 
 
-def prepare_results(p: argparse.ArgumentParser, a: argparse.Namespace, prog: str, argv: list[str],
-                    suffix: str = "") -> tuple[int, str]:
-    """Shared by the experiment entry points: check --steps, resolve seeds and the results folder
-    (results/<name>/<scale>[_<k>k]), and record the exact command there. Returns (seeds, results)."""
-    if a.steps is not None and (a.steps <= 0 or a.scale == "smoke"):
-        p.error("--steps must be positive and applies to the quick, fast and paper scales")
-    seeds = a.seeds or {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}[a.scale]
-    tag = (a.scale if a.steps is None else f"{a.scale}_{a.steps // 1000}k") + suffix
-    results = a.results or os.path.join("results", a.name, tag)
-    os.makedirs(results, exist_ok=True)
-    with open(os.path.join(results, "command.txt"), "w") as f:
-        f.write(f"python -m {prog} " + shlex.join(argv) + "\n")
-    return seeds, results
-
-
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
+    """The command line of the experiments above (argv starts with the name)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["nav2d_downstream"]:  # the downstream table has its own entry (experiments/downstream.py)
-        from experiments import downstream
-
-        return downstream.main(argv, prog="experiments.nav2d")
-    if argv[:1] == ["nav2d_collapse"]:  # the causes of HaSD's skill collapse, one at a time
-        from experiments import nav2d_collapse
-
-        return nav2d_collapse.main(argv, prog="experiments.nav2d")
-    if argv[:1] == ["nav2d_random_start_reward"]:  # the downstream's reward-model diagnosis
-        from experiments import random_start_reward
-
-        return random_start_reward.main(argv, prog="experiments.nav2d")
-    from experiments import rooms
-
-    if argv[:1] and argv[0] in rooms.EXPERIMENTS:  # the MJX rooms' experiments (experiments/rooms.py)
-        return rooms.main(argv)
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=EXPERIMENTS + ("nav2d_downstream", "nav2d_random_start_reward", "nav2d_collapse"))
-    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"),
+    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", choices=EXPERIMENTS)
+    p.add_argument("--scale", default="quick", choices=SCALES,
                    help="smoke: CI-sized; quick: the CPU preset; fast / paper: those presets (a GPU)")
     p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")
     p.add_argument("--results", default=None, help="default: results/<name>/<scale>")
@@ -396,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"--budgets must be comma-separated integers, got {a.budgets!r}")
         if min(budgets) <= 0:
             p.error("--budgets must be positive")
-    seeds, results = prepare_results(p, a, "experiments.nav2d", argv,
+    seeds, results = prepare_results(p, a, prog, argv,
                                      suffix="_b" + "-".join(map(str, budgets)) if budgets else "")
     try:
         experiment(a.name, a.scale, seeds, results, a.runs, steps=a.steps, budgets=budgets, methods=methods,
@@ -408,5 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # `python -m experiments.nav2d NAME`, as older commands name it: any experiment
+    from experiments.registry import main as run_experiment
+
+    sys.exit(run_experiment(sys.argv[1:], prog="experiments.nav2d"))

@@ -1,4 +1,4 @@
-"""Why HaSD's Nav2D skills collapse, one cause at a time: `python -m experiments.nav2d nav2d_collapse`.
+"""Why HaSD's Nav2D skills collapse, one cause at a time: `python -m experiments nav2d_collapse`.
 
 Each variant is one HaSD group with alpha 0 and the paper's 0.2 over the same seeds, so every row has
 its own alpha = 0 control (LSD's reach under the same settings, its reward model trained but unused).
@@ -20,10 +20,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from experiments import nav2d
+from experiments import common
 from hasd_jax import plots
 from hasd_jax.cli import parse_numbers
 from hasd_jax.config import ConfigError, TrainConfig
+from hasd_jax.rundir import RunDir
 
 NAME = "nav2d_collapse"
 
@@ -73,9 +74,9 @@ def variant_config(scale: str, seeds: int, steps: int | None, alphas: tuple[floa
     """The HaSD group of one variant (`a+b`: both) at a scale (`extra`: overrides for every variant)."""
     preset = "quick" if scale == "testbed" else scale
     base = {**(TESTBED if scale == "testbed" else {}), **(extra or {})}
-    cfg = nav2d.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **base)
+    cfg = common.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **base)
     changes = {k: v for part in variant.split("+") for k, v in VARIANTS[part][1](cfg).items()}
-    return nav2d.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **{**base, **changes})
+    return common.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **{**base, **changes})
 
 
 def summarise(rows: list[dict]) -> list[dict]:
@@ -121,25 +122,25 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
     for v in variants:
         cfg = variant_config(scale, seeds, steps, alphas, v, extra)
         tag = f"collapse_{v}"
-        got = (nav2d.stored_eval if stored_evals else nav2d.train_eval)(out, tag, cfg)
+        got = (common.stored_eval if stored_evals else common.train_eval)(out, tag, cfg)
         rows += [dict(r, variant=v) for r in got]
-    nav2d.write_csv(os.path.join(results, "metrics.csv"), rows)
+    common.write_csv(os.path.join(results, "metrics.csv"), rows)
     summary = summarise(rows)
-    nav2d.write_csv(os.path.join(results, "ablation.csv"), summary)
+    common.write_csv(os.path.join(results, "ablation.csv"), summary)
     with open(os.path.join(results, "ablation.md"), "w") as f:
         f.write(markdown_table(summary))
     shown = max(alphas)
     first = [next(r for r in rows if r["variant"] == v and r["alpha"] == shown) for v in variants]
     for r in first:
         r["panel"] = f"{r['variant']} alpha={shown:g}"
-    nav2d.skills_panels(os.path.join(results, "figure.png"), first, "panel")
-    probes = [os.path.join(r["group"], r["run"], "plots", "probe.png") for r in first]
+    common.skills_panels(os.path.join(results, "figure.png"), first, "panel")
+    probes = [RunDir(r["group"]).run(r["run"]).plot("probe") for r in first]
     if all(os.path.isfile(p) for p in probes):
         plots.image_grid(os.path.join(results, "probes.png"), probes, [r["variant"] for r in first])
     return rows
 
 
-def main(argv: list[str] | None = None, prog: str = "experiments.nav2d") -> int:
+def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=(NAME,))
@@ -166,7 +167,7 @@ def main(argv: list[str] | None = None, prog: str = "experiments.nav2d") -> int:
         p.error(str(e))
     if a.seeds is None:
         a.seeds = 1 if a.scale == "smoke" else 2
-    seeds, results = nav2d.prepare_results(p, a, prog, argv)
+    seeds, results = common.prepare_results(p, a, prog, argv)
     try:
         experiment(a.scale, seeds, results, a.runs, a.steps, variants, alphas, extra, a.stored_evals)
     except ConfigError as e:

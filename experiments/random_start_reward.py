@@ -17,9 +17,9 @@ hazard contrast: the mean r_psi (over uniform actions, p_0 at the origin where o
 inside the hazards minus on safe grid points in the same ring of radii (0.5, 0.92), so the radial trend
 of |p_t| does not count as hazard knowledge, in units of r_psi's spread over the safe points.
 
-    python -m experiments.random_start_reward --scale quick --seeds 3
+    python -m experiments nav2d_random_start_reward --scale quick --seeds 3
     make experiment NAME=nav2d_random_start_reward SCALE=quick SEEDS=3
-    python -m experiments.random_start_reward --scale quick --seeds 3 --variants hasd \
+    python -m experiments nav2d_random_start_reward --scale quick --seeds 3 --variants hasd \
         --set "feedback.hidden=(256,256,256)" feedback.queries=256 --tag labels1536   # paper-sized r_psi, more labels
 
 Writes results/nav2d_random_start_reward/<scale>[_<tag>]/: metrics.csv (one row per variant x seed),
@@ -38,6 +38,7 @@ import numpy as np
 
 from envs_mjx import teachers
 from envs_mjx.geometry import in_hazard
+from experiments.common import prepare_results, scale_config, train_eval, write_csv
 from hasd_jax import preference, replay, runner
 from hasd_jax.cli import parse_overrides
 from hasd_jax.config import ConfigError
@@ -122,7 +123,7 @@ def reward_diagnostics(group: str) -> list[dict]:
     the start-blind agreement ceiling on its buffer."""
     restored = runner.restore_group(group)
     if restored is None:
-        raise SystemExit(f"{NAME}: no checkpoint in {group}/checkpoints")
+        raise SystemExit(f"{NAME}: no checkpoint in {group}")
     _, runs, trainer, _, states = restored
     extra = trainer.env.observation_size - 2
     fcfg = trainer.rew_m.cfg
@@ -142,8 +143,6 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
                tag: str = "") -> list[dict]:
     """Train (or reuse) each variant's group and write the tables. `overrides` (config keys, as train's
     --set) go to every variant; their groups are named <method>_<tag>, so the preset's groups stay."""
-    from experiments.nav2d import scale_config, train_eval, write_csv
-
     out = os.path.join(runs, "experiments", scale)
     rows = []
     for v in variants:
@@ -168,9 +167,7 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
     return summary
 
 
-def main(argv: list[str] | None = None, prog: str = "experiments.random_start_reward") -> int:
-    from experiments.nav2d import prepare_results
-
+def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] != [NAME]:
         argv = [NAME] + argv

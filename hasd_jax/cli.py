@@ -1,4 +1,4 @@
-"""`python -m hasd_jax {train,eval,bench}`; the Makefile calls these.
+"""`python -m hasd_jax {train,eval}`; the Makefile calls these.
 
 Bad input ends with one line on stderr (`error: ...`) and exit code 2; a run stopped by the NaN guard
 exits with 3. Nothing is written before the config has been validated.
@@ -14,7 +14,8 @@ from typing import Optional
 
 import tyro
 
-from hasd_jax.config import ConfigError, make_config
+from hasd_jax.config import ConfigError, TrainConfig, make_config
+from hasd_jax.errors import RunFailed
 
 
 @dataclasses.dataclass
@@ -54,19 +55,6 @@ class Eval:
     sample_actions: bool = False  # roll out sampled actions -> eval_sampled/ (default: mean actions -> eval/)
 
 
-@dataclasses.dataclass
-class Bench:
-    """Throughput of the full training step beside a bare TQC update loop (see experiments/bench.py)."""
-
-    runs: str = "1,5,25,125"  # vmapped Nav2D runs to time
-    steps: int = 1500  # timed scan steps per row (rounded to whole episodes)
-    out: Optional[str] = None
-    rooms: bool = True  # also Hazard-Room Point at 1 and 256 envs
-    fast: bool = True  # also the `fast` preset
-    only: str = ""  # comma-separated row kinds to keep (experiments.bench.ROW_KINDS)
-    set: tuple[str, ...] = ()  # config overrides for every row: unroll_substeps=True ...
-
-
 def parse_numbers(text: str | None, what: str, kind: type = float) -> tuple | None:
     """'0,0.2' -> (0.0, 0.2); None or '' -> None; `kind=int` for integers."""
     if text is None or text == "":
@@ -91,15 +79,37 @@ def parse_overrides(items: tuple[str, ...]) -> dict:
     return out
 
 
+def _teachers(cfg: TrainConfig, rd):
+    """(teacher, human) for a group: a saved reward model the config names, and with TEACHER=human a
+    labeling page served from the run directory for the whole run."""
+    from hasd_jax.labeling.learned import teacher_for
+    from hasd_jax.methods import get_method
+
+    human = None
+    if cfg.feedback.teacher == "human" and get_method(cfg.method).reward_model:
+        import envs_mjx
+        from hasd_jax.labeling.live import HumanTeacher, LiveSession
+
+        room = envs_mjx.make(cfg.env, **cfg.env_kwargs()).room
+        human = HumanTeacher(LiveSession(rd.labeling_live, room, env=cfg.env))
+    return teacher_for(cfg.feedback.teacher), human
+
+
+def _print_results(results: dict) -> None:
+    for name, m in results.items():
+        print(json.dumps({"run": name, **{k: m[k] for k in ("coverage", "coverage_norm", "alignment",
+                                                            "alignment_norm", "hazard_rate")}}))
+
+
 def cmd_train(a: Train) -> int:
-    from hasd_jax import runner, sharding
+    from hasd_jax import evaluate, runner, sharding
+    from hasd_jax.rundir import RunDir
 
     sharding.maybe_initialize_distributed(a.coordinator, a.num_processes, a.process_id)
     sharding.resolve_devices(a.devices)  # a bad count fails before anything is written
     if a.resume:
-        cfg, _ = runner.load_group(a.resume)
-        trainer, states = runner.train_group(a.resume, resume=True, progress=not a.no_progress, devices=a.devices)
-        group = a.resume
+        rd = RunDir(a.resume)
+        cfg, _ = rd.load()
     else:
         overrides = parse_overrides(a.set)
         for key in ("seeds", "seed", "steps", "num_envs", "alphas", "budgets"):  # these have their own flags
@@ -113,45 +123,38 @@ def cmd_train(a: Train) -> int:
             overrides["feedback.teacher"] = a.teacher
         cfg = make_config(a.env, a.method, a.preset, seeds=a.seeds, seed=a.seed, steps=a.steps,
                           num_envs=a.num_envs, **overrides)
-        group = runner.create_group(cfg, a.out, a.name, overwrite=a.overwrite)
-        print(f"run directory: {group}", flush=True)
-        trainer, states = runner.train_group(group, progress=not a.no_progress, devices=a.devices)
+        rd = runner.create_group(cfg, a.out, a.name, overwrite=a.overwrite)
+        print(f"run directory: {rd}", flush=True)
+    teacher, human = _teachers(cfg, rd)
+    try:
+        trainer, states = runner.train_group(rd, cfg, resume=bool(a.resume), progress=not a.no_progress,
+                                             devices=a.devices, teacher=teacher, human=human)
+    finally:
+        if human is not None:
+            human.close()
     if not a.no_eval:
-        results = runner.evaluate_group(group, trainer, states)
-        for name, m in results.items():
-            print(json.dumps({"run": name, **{k: m[k] for k in ("coverage", "coverage_norm", "alignment",
-                                                                "alignment_norm", "hazard_rate")}}))
-    print(f"done: {group}")
+        _print_results(evaluate.evaluate_group(rd, trainer, states))
+    print(f"done: {rd}")
     return 0
 
 
 def cmd_eval(a: Eval) -> int:
     from hasd_jax import runner
+    from hasd_jax.labeling.learned import teacher_for
+    from hasd_jax.rundir import RunDir
 
-    results = runner.evaluate_group(a.run, alphas=parse_numbers(a.alphas, "alphas"), devices=a.devices,
-                                    sample_actions=a.sample_actions)
-    for name, m in results.items():
-        print(json.dumps({"run": name, **{k: m[k] for k in ("coverage", "coverage_norm", "alignment",
-                                                            "alignment_norm", "hazard_rate")}}))
-    return 0
-
-
-def cmd_bench(a: Bench) -> int:
-    from experiments import bench
-
-    runs = [int(x) for x in a.runs.split(",")]
-    bench.main(runs=runs, steps=a.steps, out=a.out, rooms=a.rooms, fast=a.fast,
-               only=tuple(k for k in a.only.split(",") if k), overrides=parse_overrides(a.set))
+    rd = RunDir(a.run)
+    cfg, _ = rd.load()
+    _print_results(runner.evaluate_checkpoint(rd, alphas=parse_numbers(a.alphas, "alphas"), devices=a.devices,
+                                              sample_actions=a.sample_actions, teacher=teacher_for(cfg.feedback.teacher)))
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    from hasd_jax.runner import RunFailed
-
     argv = sys.argv[1:] if argv is None else argv
     try:
-        cmd = tyro.extras.subcommand_cli_from_dict({"train": Train, "eval": Eval, "bench": Bench}, args=argv)
-        handler = {Train: cmd_train, Eval: cmd_eval, Bench: cmd_bench}[type(cmd)]
+        cmd = tyro.extras.subcommand_cli_from_dict({"train": Train, "eval": Eval}, args=argv)
+        handler = {Train: cmd_train, Eval: cmd_eval}[type(cmd)]
         return handler(cmd)
     except (ConfigError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -167,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
 def _exit(code: int) -> None:
     """Exit without interpreter-shutdown noise after an error, so the error line stays the last one.
     (The stray "Event loop is closed" tracebacks after a broken checkpoint came from tensorstore reads
-    still in flight, which os._exit alone cannot stop; runner._draining_event_loops waits for them.)"""
+    still in flight, which os._exit alone cannot stop; checkpoint._draining_event_loops waits for them.)"""
     sys.stdout.flush()
     sys.stderr.flush()
     if code != 0:

@@ -109,5 +109,5 @@ def flat_adam(lr: float) -> optax.GradientTransformation:
     """Adam over the parameters raveled into one vector: the same update element for element, but one
     kernel for all of a network's leaves, with no moment kept in a layout of its own. On an H100 it
     cuts the Nav2D paper step from 311 to 288 kernel launches and the bare-TQC block from 227 to 204
-    (`experiments.gpu_kernels`, stop 31); at one run the step is launch-bound."""
+    (`benchmarks.gpu_kernels`); at one run the step is launch-bound."""
     return optax.flatten(optax.adam(lr))

@@ -10,7 +10,7 @@ Run count not a multiple of the device count: the run axis is padded with copies
 (same key, alpha and budget, so the copies compute exactly what that run computes) and the copies are
 never logged or evaluated. They cost compute, so a grid divisible by the device count is best.
 The checkpoint holds the padded state, so a padded group must be resumed with the same device
-count; `sharding.json` in the group records it.
+count; the group's `sharding.json` (`RunDir.sharding_record`) records it.
 
 Multi-host: `maybe_initialize_distributed` calls `jax.distributed.initialize` when a coordinator is
 given (flag or JAX_COORDINATOR_ADDRESS) or a SLURM / Open MPI launch of several tasks is seen.
@@ -23,17 +23,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import AxisType, Mesh, NamedSharding, PartitionSpec as P
 
-from hasd_jax.config import ConfigError
+from hasd_jax.errors import ConfigError
+from hasd_jax.train import RunInputs, Trainer
 
 AXIS = "runs"
-SHARDING_FILE = "sharding.json"
 
 
 def _env_int(name: str) -> int | None:
@@ -151,7 +151,7 @@ class RunSharding:
         return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=self.leaf_sharding(s.shape)),
                             shapes)
 
-    def jitted(self, trainer) -> tuple[Any, Any]:
+    def jitted(self, trainer: Trainer) -> tuple[Any, Any]:
         """(init_runs, chunk) like `Trainer.jitted`, with the run axis sharded over the mesh.
 
         Explicit shardings (not propagation) fix the state's layout across chunks, so donation
@@ -170,10 +170,8 @@ class RunSharding:
                 "processes": jax.process_count(), "platform": jax.default_backend()}
 
 
-def _dummy_inputs(runs: int) -> Any:
+def _dummy_inputs(runs: int) -> RunInputs:
     """`train.RunInputs` of `runs` runs for shapes only (the state's shapes never depend on the values)."""
-    from hasd_jax.train import RunInputs
-
     return RunInputs(key=jax.random.split(jax.random.PRNGKey(0), runs), alpha=jnp.zeros((runs,), jnp.float32),
                      queries=jnp.ones((runs,), jnp.int32))
 
@@ -188,19 +186,37 @@ def make_run_sharding(devices: int | None, runs: int) -> RunSharding | None:
     return RunSharding(mesh=mesh, runs=runs, padded=-(-runs // n) * n)
 
 
-def read_record(group: str) -> dict | None:
-    path = os.path.join(group, SHARDING_FILE)
+def programs(trainer: Trainer, inputs: RunInputs, shards: RunSharding | None) -> tuple[Callable, Callable, RunInputs]:
+    """(init_runs, chunk, run inputs) compiled for one device as ever, or with the run axis sharded over
+    `shards`' mesh (the run inputs padded to it)."""
+    if shards is None:
+        return (*trainer.jitted(), inputs)
+    return (*shards.jitted(trainer), shards.pad(inputs))
+
+
+def restore_target(init: Callable, inputs: RunInputs, shards: RunSharding | None, was_sharded: bool) -> Any:
+    """Shapes (and shardings) to restore a checkpoint into. A checkpoint written sharded carries
+    its layout; restored onto one device it must name that device, or orbax would bring back the
+    old layout."""
+    if shards is not None:
+        return shards.abstract(init, inputs)
+    abstract = jax.eval_shape(init, inputs)
+    return on_one_device(abstract) if was_sharded else abstract
+
+
+def read_record(path: str) -> dict | None:
+    """A group's device record (`RunDir.sharding_record`), or None: trained on one device."""
     if not os.path.isfile(path):
         return None
     with open(path) as f:
         return json.load(f)
 
 
-def devices_for_group(group: str, devices: int | None) -> int | None:
+def devices_for_group(record: str, devices: int | None) -> int | None:
     """The device count to resume or evaluate a group with when none is asked for: the one it was
     trained with if that many are visible or its checkpoint is padded (which fits only that
     padding), else one device (orbax reshards an unpadded checkpoint onto it)."""
-    rec = read_record(group)
+    rec = read_record(record)
     if devices is not None or rec is None:
         return devices
     if int(rec["padded_runs"]) != int(rec["runs"]) or int(rec["devices"]) <= len(jax.devices()):
@@ -208,30 +224,30 @@ def devices_for_group(group: str, devices: int | None) -> int | None:
     return None
 
 
-def check_resumable(group: str, rs: RunSharding | None, runs: int) -> None:
+def check_resumable(group: str, record: str, shards: RunSharding | None, runs: int) -> None:
     """A checkpoint holds `padded_runs` runs; refuse a layout with another count in one clear line."""
-    rec = read_record(group)
+    rec = read_record(record)
     saved = int(rec["padded_runs"]) if rec is not None else runs
-    now = rs.padded if rs is not None else runs
+    now = shards.padded if shards is not None else runs
     if saved != now:
         was = f"{rec['devices']} devices (padded to {saved} runs)" if rec is not None else "one device"
         hint = f"--devices {rec['devices']}" if rec is not None else "a device count that divides the run count"
         raise ConfigError(f"{group} holds {runs} runs checkpointed on {was}; --devices "
-                          f"{rs.num_devices if rs is not None else 0} would pad to {now}: use {hint}")
+                          f"{shards.num_devices if shards is not None else 0} would pad to {now}: use {hint}")
 
 
-def write_record(group: str, rs: RunSharding | None) -> None:
+def write_record(record: str, shards: RunSharding | None) -> None:
     """Record the layout the group's next checkpoints will have (none: one device, no file)."""
     if not is_writer():
         return
-    if rs is None:
-        if os.path.exists(os.path.join(group, SHARDING_FILE)):
-            os.remove(os.path.join(group, SHARDING_FILE))
+    if shards is None:
+        if os.path.exists(record):
+            os.remove(record)
     else:
-        tmp = os.path.join(group, SHARDING_FILE + ".tmp")
+        tmp = record + ".tmp"
         with open(tmp, "w") as f:
-            json.dump(rs.record(), f, indent=1)
-        os.replace(tmp, os.path.join(group, SHARDING_FILE))
+            json.dump(shards.record(), f, indent=1)
+        os.replace(tmp, record)
 
 
 def barrier(name: str) -> None:

@@ -3,7 +3,7 @@ fidelity columns give the known answer for a setting equal to the reference (spe
 and live in results/bench/, never in a test)."""
 import json
 
-from experiments import bench_room_physics, bench_rooms
+from benchmarks import bench_room_physics, bench_rooms
 
 
 def test_bench_rooms_writes_a_finite_row(tmp_path):
@@ -12,7 +12,7 @@ def test_bench_rooms_writes_a_finite_row(tmp_path):
                            "--steps-per-call", "3", "--out", str(out)])
     assert rc == 0
     d = json.loads(out.read_text())
-    assert d["command"].startswith("python -m experiments.bench_rooms --robots point")
+    assert d["command"].startswith("python -m benchmarks.bench_rooms --robots point")
     assert d["env_kwargs"] == {"ls_iterations": 8}  # the physics training steps (the presets' cap)
     (row,) = d["results"]
     assert row["env"] == "hazard_room_point" and row["num_envs"] == 2 and row["finite"]
@@ -44,12 +44,12 @@ def test_bench_room_physics_pairs_identical_trajectories(tmp_path):
     assert row["max_qpos_diff"] == 0.0 and row["max_obs_diff"] < 1e-5
     assert row["now_env_steps_per_s"] > 0 and row["plain_env_steps_per_s"] > 0
     assert row["speedup"] == round(row["now_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
-    assert row["one_loop_max_qpos_diff"] == 0.0  # stop 18's one-loop form: the same trajectory
+    assert row["one_loop_max_qpos_diff"] == 0.0  # the one-loop form: the same trajectory
 
 
 def test_rooms_solver_known_answer_and_bad_settings(tmp_path, capsys):
     """Naming Point's own integrator (Euler) is the reference itself: zero gap, ratio 1."""
-    from experiments import rooms_solver
+    from benchmarks import rooms_solver
 
     out = tmp_path / "solver.json"
     rc = rooms_solver.main(["--robots", "point", "--settings", "100/50", "100/50/euler", "--episodes", "1",
@@ -67,7 +67,7 @@ def test_rooms_solver_box_contact_counts_and_exact_line_search_cap(tmp_path, cap
     """Point pushed into the box: native MuJoCo counts real solver work, and a line-search cap at or
     above what the search needs leaves the agent's and the box's paths bit-identical (the cap only
     removes no-op steps that vmap would otherwise compute)."""
-    from experiments import rooms_solver
+    from benchmarks import rooms_solver
 
     out = tmp_path / "box.json"
     rc = rooms_solver.main(["--robots", "point", "--push", "--near-box", "--action-bias", "0.5",

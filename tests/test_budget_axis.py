@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import preference, replay, runner, train
+from hasd_jax import checkpoint, evaluate, preference, replay, rundir, runner, train
 from hasd_jax.config import ConfigError, FeedbackConfig, make_config
 
 TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
@@ -30,7 +30,7 @@ def test_run_table_is_alpha_budget_seed_and_names_carry_the_budget():
     assert [(r["alpha"], r["budget"], r["seed"]) for r in table] == [
         (a, b, s) for a in (0.0, 0.2) for b in (6, 16) for s in (0, 1)]
     assert cfg.num_runs == 8
-    assert [runner.run_name(cfg, r) for r in table[:3]] == ["s0_a0_b6", "s1_a0_b6", "s0_a0_b16"]
+    assert [rundir.run_name(cfg, r) for r in table[:3]] == ["s0_a0_b6", "s1_a0_b6", "s0_a0_b16"]
     inputs = train.run_inputs(cfg)
     assert inputs.queries.tolist() == [3, 3, 8, 8] * 2  # max(1, budget // sessions)
     # runs of one seed share its key, whatever their budget: each is the run that seed gives alone
@@ -44,10 +44,10 @@ def test_a_group_without_budgets_keeps_its_table_and_names():
     cfg = _cfg(seeds=2)
     assert cfg.budgets == () and cfg.run_budgets == (16,) and cfg.group_feedback is cfg.feedback
     assert train.run_table(cfg) == [{"seed": 0, "alpha": 0.2}, {"seed": 1, "alpha": 0.2}]
-    assert [runner.run_name(cfg, r) for r in train.run_table(cfg)] == ["s0_a0.2", "s1_a0.2"]
+    assert [rundir.run_name(cfg, r) for r in train.run_table(cfg)] == ["s0_a0.2", "s1_a0.2"]
     assert train.run_inputs(cfg).queries.tolist() == [8, 8]
     lsd = make_config("nav2d", "lsd", "quick")
-    assert [runner.run_name(lsd, r) for r in train.run_table(lsd)] == ["s0"]
+    assert [rundir.run_name(lsd, r) for r in train.run_table(lsd)] == ["s0"]
 
 
 @pytest.mark.parametrize("kw,message", [
@@ -157,18 +157,18 @@ def test_two_budget_group_gives_each_run_its_own_labels(tmp_path):
     cfg = _cfg(budgets=(6, 16))
     group = runner.create_group(cfg, str(tmp_path), "budgets")
     trainer, states = runner.train_group(group, progress=False)
-    runs = runner.load_group(group)[1]
+    runs = group.load()[1]
     assert [r["name"] for r in runs] == ["s0_a0.2_b6", "s0_a0.2_b16"]
     data = jax.device_get(states.reward.data)
     assert np.asarray(states.run_queries).tolist() == [3, 8]
     assert data.count.tolist() == [6, 16] and data.valid.sum(-1).tolist() == [6, 16]
     assert not data.valid[0, 6:].any()  # nothing past its own budget
     for r, budget in zip(runs, (6, 16)):
-        lines = runner.read_metrics(os.path.join(group, r["name"], "metrics.jsonl"))
+        lines = group.run(r["name"]).read_metrics()
         assert lines[-1]["reward_labels"] == budget and lines[-1]["reward_sessions"] == 2
         with open(os.path.join(group, r["name"], "config.json")) as f:
             assert json.load(f)["budget"] == budget
-    res = runner.evaluate_group(group, trainer, states)
+    res = evaluate.evaluate_group(group, trainer, states)
     assert [res[r["name"]]["budget"] for r in runs] == [6, 16]
 
     # A separate run with 3 queries per session (two runs, so the vmapped shapes match) asks the same
@@ -209,7 +209,7 @@ def test_a_checkpoint_from_before_the_budget_axis_restores(tmp_path):
                       **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "sac.learning_starts": 400})
     group = runner.create_group(cfg, str(tmp_path), "old")
     _, states, _ = train.train(cfg)
-    runner.save_checkpoint(group, cfg.steps, states.replace(run_queries=None))  # the old state's leaves
+    checkpoint.save(group.checkpoints, cfg.steps, states.replace(run_queries=None))  # the old state's leaves
     _, _, _, step, restored = runner.restore_group(group)
     assert step == cfg.steps and np.asarray(restored.run_queries).tolist() == [cfg.feedback.queries]
     for a, b in zip(jax.tree.leaves(states), jax.tree.leaves(restored)):

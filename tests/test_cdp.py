@@ -120,7 +120,7 @@ def test_cdp_trains_through_the_switch_and_reaches_its_goals():
     trainer, states, logs = train.train(cfg)
     for k in ("critic_loss", "policy_reward", "goal_reward", "vq_loss"):
         assert np.isfinite(logs[-1][k][0]), k
-    assert bool(states.cdp.fitted[0]) and np.all(np.isfinite(np.asarray(states.cdp.goals)))
+    assert bool(states.extra.fitted[0]) and np.all(np.isfinite(np.asarray(states.extra.goals)))
     assert int(states.reward.sessions[0]) == 4
     # the last chunk is all phase 2: the policy reward is the goal reward
     np.testing.assert_allclose(logs[-1]["policy_reward"][0], logs[-1]["goal_reward"][0], rtol=1e-5)

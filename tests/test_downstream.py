@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 
 import envs_mjx
+from envs_mjx.geometry import in_room_hazard
+from experiments import downstream as ds_experiment
 from hasd_jax import downstream as ds
 from hasd_jax import networks
 from hasd_jax.config import ConfigError
@@ -49,7 +51,7 @@ def test_start_and_goal_lie_in_the_room_outside_hazards():
     start, goal = np.asarray(gs.env.info["pos"]), np.asarray(gs.goal)
     room = genv.room
     for p in (start, goal):
-        assert not np.any(np.asarray(ds.in_hazard(jnp.asarray(p), room)))
+        assert not np.any(np.asarray(in_room_hazard(jnp.asarray(p), room)))
         assert np.all(np.linalg.norm(p, axis=-1) <= room.size + 1e-6)
         assert abs(np.mean(p[:, 0] > 0) - 0.5) < 0.05 and abs(np.mean(p[:, 1] > 0) - 0.5) < 0.05  # uniform-ish
         assert np.mean(np.linalg.norm(p, axis=-1) > 0.7) > 0.4  # not piled at the centre (uniform: ~51 %)
@@ -103,7 +105,7 @@ def test_cost_counts_hazard_steps_and_the_agent_stops_at_the_goal():
     ev = jax.device_get(jax.jit(lambda k: trainer.evaluate(params, one_run(sk), k, 300, ds.policy_index("random")))(
         jax.random.PRNGKey(5)))
     room = envs_mjx.make("nav2d_random_start").room
-    hz = np.asarray(ds.in_hazard(jnp.asarray(ev["xy"]), room))
+    hz = np.asarray(in_room_hazard(jnp.asarray(ev["xy"]), room))
     reached = ev["reached"] > 0
     assert reached.any() and (~reached).any() and (ev["cost"] > 0).any()
     for e in range(300):
@@ -120,11 +122,11 @@ def test_cost_counts_hazard_steps_and_the_agent_stops_at_the_goal():
 def test_ranks_reproduce_the_papers_table():
     scores = {"hasd": 98.5, "lsd": 99.5, "smerl_pbrl": 68.9, "smerl": 75.6, "diayn": 23.9}
     costs = {"hasd": 6.7, "lsd": 12.01, "smerl_pbrl": 3.86, "smerl": 9.49, "diayn": 23.9}
-    got = ds.method_ranks(scores, costs)
-    for m, text in {k: v["rank"] for k, v in ds.PAPER_TABLE.items()}.items():
+    got = ds_experiment.method_ranks(scores, costs)
+    for m, text in {k: v["rank"] for k, v in ds_experiment.PAPER_TABLE.items()}.items():
         assert f"{got[m]['rank']} ({got[m]['rank_score']},{got[m]['rank_cost']})" == text
-    assert ds.competition_rank([3.0, 5.0, 5.0, 1.0], higher_better=True) == [3, 1, 1, 4]
-    assert ds.competition_rank([3.0, 5.0, 5.0, 1.0], higher_better=False) == [2, 3, 3, 1]
+    assert ds_experiment.competition_rank([3.0, 5.0, 5.0, 1.0], higher_better=True) == [3, 1, 1, 4]
+    assert ds_experiment.competition_rank([3.0, 5.0, 5.0, 1.0], higher_better=False) == [2, 3, 3, 1]
 
 
 def test_bad_downstream_options_fail_clearly():
@@ -200,16 +202,17 @@ def test_skill_sets_stack_only_when_shapes_match():
 
 
 def test_experiment_smoke_end_to_end(tmp_path):
-    """`nav2d_downstream` at smoke scale through `experiments.nav2d` (what `make experiment` runs), for
+    """`nav2d_downstream` at smoke scale through `python -m experiments` (what `make experiment` runs), for
     LSD (skills trained, then the meta-controller); its run group then gives the same skills back."""
-    from experiments import nav2d
+    from experiments.common import SMOKE_STEPS
+    from experiments.registry import main
 
     res, runs = tmp_path / "results", tmp_path / "runs"
     args = ["nav2d_downstream", "--scale", "smoke", "--methods", "lsd", "--results", str(res), "--runs", str(runs)]
-    assert nav2d.main(args) == 0
+    assert main(args) == 0
     for f in ("metrics.csv", "summary.csv", "figure.png", "command.txt", "config.json"):
         assert os.path.isfile(res / f), f
-    assert open(res / "command.txt").read().startswith("python -m experiments.nav2d nav2d_downstream --scale smoke")
+    assert open(res / "command.txt").read().startswith("python -m experiments nav2d_downstream --scale smoke")
     (row,) = list(csv.DictReader(open(res / "metrics.csv")))
     assert 0 <= float(row["score"]) <= 100 and 0 <= float(row["cost"]) <= 100 and row["rank"] == "2"
     assert 0 <= float(row["greedy_score"]) <= 100 and 0 <= float(row["greedy_cost"])
@@ -220,7 +223,7 @@ def test_experiment_smoke_end_to_end(tmp_path):
     # --skills METHOD=GROUP restores the trained actors: they replay the group's own evaluation rollouts
     group = runs / "experiments" / "nav2d_downstream" / "smoke" / "nav2d_random_start" / "lsd" / "lsd"
     sk = ds.skills_from_group(str(group))
-    assert (sk.name, sk.env, sk.runs, sk.steps) == ("lsd", "nav2d_random_start", 1, nav2d.SMOKE_STEPS)
+    assert (sk.name, sk.env, sk.runs, sk.steps) == ("lsd", "nav2d_random_start", 1, SMOKE_STEPS)
     roll = np.load(group / "s0" / "eval" / "rollouts.npz")
     xy, z = jnp.asarray(roll["agent_xy"][:20]), jnp.asarray(roll["z"][:20])
     a = ds.skill_action(sk.actor, {"actor": jax.tree.map(lambda x: x[0], sk.params)}, xy[:, 0], z, False)
@@ -228,7 +231,7 @@ def test_experiment_smoke_end_to_end(tmp_path):
     np.testing.assert_allclose(np.asarray(nxt), np.asarray(xy[:, 1]), atol=1e-5)
     # every method's skills given: nothing is trained under the new --runs, and the tables still come out
     res2 = tmp_path / "results2"
-    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--methods", "lsd", "--skills", f"lsd={group}",
+    assert main(["nav2d_downstream", "--scale", "smoke", "--methods", "lsd", "--skills", f"lsd={group}",
                        "--meta-seed", "5", "--results", str(res2), "--runs", str(tmp_path / "runs2")]) == 0
     (row2,) = list(csv.DictReader(open(res2 / "metrics.csv")))
     assert os.path.isfile(res2 / "figure.png") and row2["meta_seed"] == "5"
@@ -237,17 +240,17 @@ def test_experiment_smoke_end_to_end(tmp_path):
     cut = tmp_path / "cut"
     shutil.copytree(group, cut)
     conf = json.loads((cut / "config.json").read_text())
-    conf["config"]["steps"] = 2 * nav2d.SMOKE_STEPS
+    conf["config"]["steps"] = 2 * SMOKE_STEPS
     (cut / "config.json").write_text(json.dumps(conf))
     args3 = ["nav2d_downstream", "--scale", "smoke", "--methods", "lsd", "--skills", f"lsd={cut}",
              "--results", str(tmp_path / "results3"), "--runs", str(tmp_path / "runs3")]
-    assert nav2d.main(args3) == 2
-    assert nav2d.main(args3 + ["--unfinished-skills"]) == 0
+    assert main(args3) == 2
+    assert main(args3 + ["--unfinished-skills"]) == 0
     (row3,) = list(csv.DictReader(open(tmp_path / "results3" / "metrics.csv")))
-    assert int(row3["skill_steps"]) == nav2d.SMOKE_STEPS
-    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--meta-seed", "-1"]) == 2
-    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", "lsd"]) == 2
-    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", f"lsd={tmp_path}/nothing"]) == 2
+    assert int(row3["skill_steps"]) == SMOKE_STEPS
+    assert main(["nav2d_downstream", "--scale", "smoke", "--meta-seed", "-1"]) == 2
+    assert main(["nav2d_downstream", "--scale", "smoke", "--skills", "lsd"]) == 2
+    assert main(["nav2d_downstream", "--scale", "smoke", "--skills", f"lsd={tmp_path}/nothing"]) == 2
 
 
 def test_hazard_contrast_known_answer():

@@ -3,8 +3,8 @@ and HaSD, over two seeds, enters hazards less than LSD. Also checks the run dire
 
 LSD is the alpha = 0 run of the HaSD group: its reward is LSD's exactly, and one vmapped group of the
 runs costs a CPU less than separate groups (one compile). Two seeds, because one quick run of HaSD is
-not reliably safer than LSD: over stops 27-31's code, seed 0's HaSD hazard rate ranged from 0.010 to
-0.059 with rounding-level changes to the TQC target and to Adam, against LSD's 0.048-0.057."""
+not reliably safer than LSD: under rounding-level changes to the TQC target and to Adam, seed 0's HaSD
+hazard rate ranges from 0.010 to 0.059, against LSD's 0.048-0.057."""
 import json
 import os
 
@@ -35,7 +35,7 @@ def test_quick_lsd_and_hasd(tmp_path):
     cfg = make_config("nav2d", "hasd", "quick", alphas=(0.0, 0.2), seeds=2, curve_skills=100)
     hasd_group = runner.create_group(cfg, str(tmp_path), "e2e")
     trainer, states = runner.train_group(hasd_group, progress=False)
-    res = runner.evaluate_group(hasd_group, trainer, states)
+    res = evaluate.evaluate_group(hasd_group, trainer, states)
     lsd_runs, hasd_runs = [res[f"s{s}_a0"] for s in (0, 1)], [res[f"s{s}_a0.2"] for s in (0, 1)]
     rand = random_policy_coverage(lsd_runs[0]["num_skills"])
     print(json.dumps({"random": rand, "lsd": lsd_runs, "hasd": hasd_runs}))
@@ -45,7 +45,7 @@ def test_quick_lsd_and_hasd(tmp_path):
         # the reward model ranks fresh buffer pairs as the teacher does, well above chance (0.5)
         assert hasd_m["rpsi_pair_agreement"] > 0.65 and hasd_m["rpsi_return_corr"] > 0.3
     assert np.mean([m["hazard_rate"] for m in hasd_runs]) < np.mean([m["hazard_rate"] for m in lsd_runs])
-    # the run directory of DESIGN section 5
+    # the run directory (hasd_jax/rundir.py)
     run = os.path.join(hasd_group, "s0_a0.2")
     for f in ("config.json", "metrics.jsonl", "eval/rollouts.npz", "eval/metrics.json", "plots/skills.png",
               "plots/curves.png"):

@@ -113,16 +113,16 @@ def test_evaluating_other_alphas_keeps_the_earlier_ones(tmp_path):
     group = runner.create_group(cfg, str(tmp_path), "alphas")
     trainer = train.make_trainer(cfg)
     states = jax.jit(trainer.init_runs)(train.run_inputs(cfg))
-    path = os.path.join(group, runner.load_group(group)[1][0]["name"], "eval", "metrics.json")
+    path = os.path.join(group, group.load()[1][0]["name"], "eval", "metrics.json")
     read = lambda: json.load(open(path))  # noqa: E731
-    first = runner.evaluate_group(group, trainer, states, alphas=(0.0, 1.0))
+    first = evaluate.evaluate_group(group, trainer, states, alphas=(0.0, 1.0))
     assert set(read()["per_alpha"]) == {"0", "1"}
-    runner.evaluate_group(group, trainer, states, alphas=(0.5, 1.0))
+    evaluate.evaluate_group(group, trainer, states, alphas=(0.5, 1.0))
     stored = read()
     assert set(stored["per_alpha"]) == {"0", "0.5", "1"}
     assert stored["per_alpha"]["0"] == next(iter(first.values()))["per_alpha"]["0"]
     stored["steps"] += 1  # as if the group had trained on: the old table is stale
     with open(path, "w") as f:
         json.dump(stored, f)
-    runner.evaluate_group(group, trainer, states, alphas=(0.5,))
+    evaluate.evaluate_group(group, trainer, states, alphas=(0.5,))
     assert set(read()["per_alpha"]) == {"0.5"}

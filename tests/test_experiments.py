@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from experiments import nav2d
+from experiments import common, nav2d
 
 
 @pytest.mark.parametrize("name", ["nav2d_alpha", "nav2d_conflicting"])
@@ -159,7 +159,18 @@ def test_a_cut_group_is_resumed_not_retrained(tmp_path, capsys):
     assert "resuming" in capsys.readouterr().out
     done = lines()
     assert done[:len(cut)] == cut and max(done) == cfg.steps and len(set(done)) == len(done)
-    assert rows[0]["steps"] == cfg.steps and os.path.isfile(os.path.join(group, nav2d.DONE))
+    assert rows[0]["steps"] == cfg.steps and group.is_done()
     # a different config is not resumed: that group is trained afresh
     other = make_config("nav2d", "hasd", "quick", steps=600, num_envs=4, chunk=600, buffer_size=4_000, **tiny)
-    assert not nav2d._resumable(group, other)
+    assert not common.resumable(group, other)
+
+
+def test_the_registry_names_every_experiment(capsys):
+    """`python -m experiments NAME` reaches every experiment by name; an unknown one is one error line."""
+    from experiments import registry, rooms
+
+    assert set(registry.EXPERIMENTS) == set(nav2d.EXPERIMENTS) | set(rooms.EXPERIMENTS) | {
+        "nav2d_downstream", "nav2d_random_start_reward", "nav2d_collapse"}
+    assert registry.main(["nav2d_everything"]) == 2
+    assert "unknown experiment 'nav2d_everything'" in capsys.readouterr().err
+    assert registry.main(["--list"]) == 0 and "nav2d_collapse" in capsys.readouterr().out

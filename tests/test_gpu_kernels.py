@@ -1,10 +1,10 @@
-"""experiments.gpu_kernels: counting kernel launches per loop body of compiled HLO (the counting only;
+"""benchmarks.gpu_kernels: counting kernel launches per loop body of compiled HLO (the counting only;
 compiling for a GPU needs JAX's CUDA plugin, which CI does not install), and train's packed metrics."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments import gpu_kernels
+from benchmarks import gpu_kernels
 from hasd_jax import train
 
 HLO = """HloModule m

@@ -35,7 +35,7 @@ def _answer_everything(live, stop, choice="right"):
 
 
 def test_human_teacher_sessions_wait_for_answers(tmp_path):
-    from hasd_jax.labeling.live import LiveSession
+    from hasd_jax.labeling.live import HumanTeacher, LiveSession
 
     cfg = make_config("nav2d", "hasd", "quick", steps=2400, num_envs=4, chunk=1200, buffer_size=20_000,
                       eval_skills=8, **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16),
@@ -50,7 +50,7 @@ def test_human_teacher_sessions_wait_for_answers(tmp_path):
     person = threading.Thread(target=_answer_everything, args=(live, stop), daemon=True)
     person.start()
     try:
-        trainer, states = runner.train_group(group, progress=False, live=live)
+        trainer, states = runner.train_group(group, progress=False, human=HumanTeacher(live))
     finally:
         stop.set()
         person.join(5)

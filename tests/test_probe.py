@@ -59,7 +59,7 @@ def test_a_flat_reward_keeps_nearly_every_heading_and_a_hazard_penalty_only_remo
 def test_evaluation_writes_the_probe(tmp_path):
     """A trained (tiny) HaSD group's evaluation carries the probe in eval/metrics.json and plots/probe.png;
     a method without phi (DIAYN) has none."""
-    from hasd_jax import runner, train
+    from hasd_jax import evaluate, runner, train
     from hasd_jax.config import make_config
 
     small = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16),
@@ -68,7 +68,7 @@ def test_evaluation_writes_the_probe(tmp_path):
                       alphas=(0.2,), **small)
     group = runner.create_group(cfg, str(tmp_path), "probe")
     trainer, states = runner.train_group(group, progress=False)
-    res = runner.evaluate_group(group, trainer, states)["s0_a0.2"]
+    res = evaluate.evaluate_group(group, trainer, states)["s0_a0.2"]
     stored = json.load(open(os.path.join(group, "s0_a0.2", "eval", "metrics.json")))
     for k in ("probe_headings", "probe_hazard_share", "probe_rpsi_safe_range", "probe_rpsi_hazard_gap",
               "probe_dsd_range"):
@@ -80,4 +80,4 @@ def test_evaluation_writes_the_probe(tmp_path):
     diayn = make_config("nav2d", "diayn", "quick", steps=600, num_envs=4, chunk=600, buffer_size=4_000, eval_skills=8,
                         **{k: v for k, v in small.items() if not k.startswith("feedback")})
     trainer = train.make_trainer(diayn)
-    assert runner._probe_runs(trainer, None, []) is None
+    assert evaluate.probe_runs(trainer, None, []) is None

@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from experiments import profile_step as ps
+from benchmarks import profile_step as ps
 
 
 def test_scope_of_takes_the_innermost_known_scope_through_transform_wrappers():

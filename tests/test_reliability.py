@@ -1,4 +1,4 @@
-"""Issue 8: exact resume after SIGKILL, the NaN guard, broken checkpoints, 30+ bad configs."""
+"""Exact resume after SIGKILL, the NaN guard, broken checkpoints, 30+ bad configs."""
 import json
 import os
 import signal
@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import runner
+from hasd_jax import checkpoint, runner
+from hasd_jax.rundir import RunDir
 from hasd_jax.cli import parse_numbers, parse_overrides
 from hasd_jax.config import ConfigError, make_config
 
@@ -27,11 +28,12 @@ def _train_cmd(out, name, steps=3200):
 
 
 def _final_states(group):
-    cfg, _ = runner.load_group(group)
+    rd = RunDir(group)
+    cfg, _ = rd.load()
     from hasd_jax.train import make_trainer, run_inputs
 
     init, _ = make_trainer(cfg).jitted()
-    step, states = runner.restore_checkpoint(group, jax.eval_shape(init, run_inputs(cfg)))
+    step, states = checkpoint.restore(rd.checkpoints, jax.eval_shape(init, run_inputs(cfg)))
     return step, states
 
 
@@ -103,7 +105,7 @@ def test_broken_checkpoint_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "unraisablehook", lambda u: late.append(repr(u.exc_value)))
     for _ in range(3):
         with pytest.raises(ConfigError, match="broken checkpoint"):
-            runner.evaluate_group(group)
+            runner.evaluate_checkpoint(group)
         time.sleep(0.2)
     assert late == []
 
@@ -113,14 +115,44 @@ def test_checkpoint_of_another_state_layout_is_a_clear_error(tmp_path):
     another version of hasd-jax) says so, naming the leaf, instead of an opaque orbax error; the
     same layout restores exactly."""
     states = {"params": jnp.arange(12.0).reshape(3, 4), "count": jnp.arange(2, dtype=jnp.int32)}
-    runner.save_checkpoint(str(tmp_path), 5, states)
-    step, back = runner.restore_checkpoint(str(tmp_path), states)
+    checkpoint.save(str(tmp_path), 5, states)
+    step, back = checkpoint.restore(str(tmp_path), states)
     assert step == 5 and np.array_equal(back["params"], states["params"])
     flat = {"params": jnp.zeros(12), "count": states["count"]}
-    with pytest.raises(ConfigError, match=r"another layout .*leaf \d: stored float32\[3, 4\], expected float32\[12\]"):
-        runner.restore_checkpoint(str(tmp_path), flat)
+    with pytest.raises(ConfigError, match=r"another layout .*leaf params: stored float32\[3, 4\], expected float32\[12\]"):
+        checkpoint.restore(str(tmp_path), flat)
     with pytest.raises(ConfigError, match=r"stored int32\[2\], expected float32\[2\]"):
-        runner.restore_checkpoint(str(tmp_path), {**states, "count": jnp.zeros(2)})
+        checkpoint.restore(str(tmp_path), {**states, "count": jnp.zeros(2)})
+
+
+def test_a_checkpoint_of_leaves_by_position_is_one_error_naming_its_format(tmp_path):
+    """A checkpoint written before leaves were stored by name (format 1: leaves "0", "1", ... by position)
+    is refused with one line that names the format, not restored into the wrong leaves."""
+    import orbax.checkpoint as ocp
+
+    mngr = ocp.CheckpointManager(str(tmp_path), options=ocp.CheckpointManagerOptions(create=True),
+                                 item_handlers=ocp.StandardCheckpointHandler())
+    mngr.save(5, args=ocp.args.StandardSave({"0": np.zeros((3, 4), np.float32), "1": np.arange(2, dtype=np.int32)}))
+    mngr.wait_until_finished()
+    mngr.close()
+    states = {"params": jnp.zeros((3, 4)), "count": jnp.zeros(2, jnp.int32)}
+    with pytest.raises(ConfigError, match=r"is in format 1 \(leaves by position\); this version of hasd-jax reads "
+                                          r"format 2 \(leaves by name\)") as e:
+        checkpoint.restore(str(tmp_path), states)
+    assert "\n" not in str(e.value)
+
+
+def test_renamed_options_load_under_their_new_names():
+    """SAC's temperature options were called alpha_*: config.json files and --set overrides with the old
+    names give the same config as the new names."""
+    from hasd_jax.config import config_from_dict
+
+    new = make_config("nav2d", "hasd", "quick", **{"sac.temperature_lr": 1e-3, "sac.init_log_temperature": -2.0})
+    assert make_config("nav2d", "hasd", "quick", **{"sac.alpha_lr": 1e-3, "sac.init_log_alpha": -2.0}) == new
+    old = new.to_dict()
+    old["sac"] = {{"temperature_lr": "alpha_lr", "init_log_temperature": "init_log_alpha"}.get(k, k): v
+                  for k, v in old["sac"].items()}
+    assert "alpha_lr" in old["sac"] and config_from_dict(old) == new
 
 
 BAD = [
@@ -191,7 +223,7 @@ def test_cli_parsers_reject_garbage():
 
 
 def test_set_of_a_flagged_field_is_one_error_line(tmp_path, capsys):
-    """`--set num_envs=2` used to reach make_config twice (a TypeError traceback); now one line, rc 2."""
+    """`--set num_envs=2` (a field with its own flag) is one error line naming the flag, rc 2."""
     from hasd_jax.cli import main
 
     assert main(["train", "--set", "num_envs=2", "--out", str(tmp_path)]) == 2

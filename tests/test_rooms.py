@@ -324,7 +324,7 @@ def test_point_floor_contact_never_acts():
     """
     import mujoco
 
-    from experiments.bench_room_physics import with_point_floor_contact
+    from benchmarks.bench_room_physics import with_point_floor_contact
 
     ours = room.build_model("point", push=False)
     theirs = with_point_floor_contact(ours)

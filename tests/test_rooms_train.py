@@ -16,7 +16,7 @@ def test_hazard_room_point_trains_checkpoints_and_evaluates(tmp_path):
     trainer, states = runner.train_group(group, progress=False)
     assert int(states.reward.sessions[0]) == 2
     assert trainer.phi_m.index == tuple(i for i, m in enumerate(trainer.env.phi_mask) if m)  # no lidar in phi
-    res = runner.evaluate_group(group)  # from the checkpoint (MJX Data has zero-size leaves)
+    res = runner.evaluate_checkpoint(group)  # from the checkpoint (MJX Data has zero-size leaves)
     m = res["s0_a0.2"]
     assert m["num_skills"] == 8 and m["coverage"] > 0
     run = os.path.join(group, "s0_a0.2")

@@ -58,8 +58,9 @@ def worker(tmp: str) -> dict:
 
     jax.config.update("jax_compilation_cache_dir", os.path.join(tmp, "xla_cache"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
-    from hasd_jax import runner, sharding
+    from hasd_jax import checkpoint, evaluate, runner, sharding
     from hasd_jax.config import ConfigError, make_config
+    from hasd_jax.rundir import RunDir
     from hasd_jax.train import make_trainer, run_inputs
 
     cfg = make_config("nav2d", "hasd", "quick", **CFG)
@@ -77,12 +78,12 @@ def worker(tmp: str) -> dict:
     g4 = runner.create_group(cfg, tmp, "four")
     runner.train_group(g4, progress=False, devices=4, stop_after_chunks=1)
     tick("four_devices_chunk1")
-    gx = os.path.join(os.path.dirname(g4), "four_then_one")
+    gx = RunDir(os.path.join(os.path.dirname(g4), "four_then_one"))
     shutil.copytree(g4, gx)
-    res["record"] = sharding.read_record(g4)
-    rs = sharding.make_run_sharding(4, cfg.num_runs)
-    init, _ = rs.jitted(make_trainer(cfg))
-    step, restored = runner.restore_checkpoint(g4, rs.abstract(init, rs.pad(run_inputs(cfg))))
+    res["record"] = sharding.read_record(g4.sharding_record)
+    shards = sharding.make_run_sharding(4, cfg.num_runs)
+    init, _ = shards.jitted(make_trainer(cfg))
+    step, restored = checkpoint.restore(g4.checkpoints, shards.abstract(init, shards.pad(run_inputs(cfg))))
     res["restored_step"] = step
     res["restored_sharded"] = all(len(x.sharding.device_set) == 4 for x in jax.tree.leaves(restored)
                                   if int(np.prod(x.shape)) > 0)
@@ -96,8 +97,8 @@ def worker(tmp: str) -> dict:
     res["bit_equal_leaves"] = sum(np.array_equal(x, y) for x, y in zip(a1, a4))
     res["max_rel_diff"] = max(float(np.max(np.abs(x.astype(np.float64) - y) / (1.0 + np.abs(x))))
                               for x, y in zip(a1, a4) if x.size and x.dtype.kind == "f")
-    runs = [r["name"] for r in runner.load_group(g1)[1]]
-    res["groups"] = {"one": g1, "four": g4}
+    runs = [r["name"] for r in g1.load()[1]]
+    res["groups"] = {"one": str(g1), "four": str(g4)}
     l1, l4 = {r: _lines(g1, r) for r in runs}, {r: _lines(g4, r) for r in runs}
     res["first_chunk_bit_equal"] = all(l1[r][0] == l4[r][0] for r in runs)
     res["second_chunk_close"] = all(_close(l1[r][1], l4[r][1], RTOL) for r in runs)
@@ -108,12 +109,12 @@ def worker(tmp: str) -> dict:
     _, sx = runner.train_group(gx, resume=True, progress=False, devices=0)
     res["cross_resume_bit_equal_to_one_device"] = all(np.array_equal(x, y) for x, y in zip(a1, host(sx)))
     res["cross_resume_lines_equal"] = all(_lines(gx, r) == l1[r] for r in runs)
-    res["record_after_one_device_resume"] = sharding.read_record(gx)
+    res["record_after_one_device_resume"] = sharding.read_record(gx.sharding_record)
     tick("one_device_resume")
 
     # evaluation: from the live sharded states and from the sharded checkpoint, one run directory each
-    ev = runner.evaluate_group(g4, states=s4)
-    ev_ckpt = runner.evaluate_group(g4)
+    ev = evaluate.evaluate_group(g4, make_trainer(cfg), s4)
+    ev_ckpt = runner.evaluate_checkpoint(g4)
     res["eval_runs"] = sorted(ev)
     res["eval_files"] = all(os.path.isfile(os.path.join(g4, r, "eval", "metrics.json")) for r in runs)
     res["eval_live_equals_checkpoint"] = ev == ev_ckpt
@@ -121,14 +122,14 @@ def worker(tmp: str) -> dict:
 
     # padding: 3 runs on 4 devices -> a copy of the last run fills the 4th slot
     cfg3 = make_config("nav2d", "hasd", "quick", **{**CFG, "seeds": 3, "alphas": (0.5,)})
-    rs3 = sharding.make_run_sharding(4, cfg3.num_runs)
-    init3, _ = rs3.jitted(make_trainer(cfg3))
-    p = init3(rs3.pad(run_inputs(cfg3)))
+    shards3 = sharding.make_run_sharding(4, cfg3.num_runs)
+    init3, _ = shards3.jitted(make_trainer(cfg3))
+    p = init3(shards3.pad(run_inputs(cfg3)))
     kernel = np.asarray(jax.tree.leaves(p.sac.actor)[1])
-    res["padded"] = rs3.padded
+    res["padded"] = shards3.padded
     res["pad_copies_last_run"] = bool(np.array_equal(kernel[3], kernel[2]) and not np.array_equal(kernel[2], kernel[1]))
     try:
-        sharding.check_resumable(g4, sharding.make_run_sharding(3, cfg.num_runs), cfg.num_runs)
+        sharding.check_resumable(str(g4), g4.sharding_record, sharding.make_run_sharding(3, cfg.num_runs), cfg.num_runs)
         res["mismatch_error"] = None
     except ConfigError as e:
         res["mismatch_error"] = str(e)

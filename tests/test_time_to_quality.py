@@ -1,10 +1,10 @@
-"""experiments/time_to_quality: known answers on hand-written learning curves, and bad input."""
+"""benchmarks/time_to_quality: known answers on hand-written learning curves, and bad input."""
 import json
 import os
 
 import pytest
 
-from experiments import time_to_quality as ttq
+from benchmarks import time_to_quality as ttq
 
 
 def write_run(group, run, lines):

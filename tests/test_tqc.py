@@ -26,7 +26,7 @@ def test_truncated_target_hand_computation():
 
 def test_masked_loss_equals_the_loss_on_the_sorted_kept_atoms():
     """The top-k mask form gives the loss of the reference's sort-and-slice form."""
-    from experiments.bench_tqc_target import sorted_kept
+    from benchmarks.bench_tqc_target import sorted_kept
 
     rng = np.random.default_rng(2)
     atoms, next_atoms = (jnp.asarray(rng.normal(size=(3, 16, 25)).astype(np.float32)) for _ in range(2))
@@ -124,7 +124,7 @@ def test_temperature_lr_sets_the_temperature_step():
 def test_critic_step_matches_the_sort_reference_form():
     """One full critic step (target, loss, gradient, Adam, Polyak) gives the same parameters with the
     reference's sort-and-slice truncation as with tqc's top-k mask (bench_tqc_target times the two)."""
-    from experiments import bench_tqc_target
+    from benchmarks import bench_tqc_target
 
     cfg = SACConfig(hidden=(32, 32))
     m = tqc.make_sac(cfg, 2)

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import preference, replay, runner, train
+from hasd_jax import checkpoint, preference, replay, runner, train
 from hasd_jax.config import make_config
 
 TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
@@ -107,7 +107,7 @@ def test_a_checkpoint_without_stored_r_psi_is_relabelled(tmp_path):
     cfg = _cfg()
     group = runner.create_group(cfg, str(tmp_path), "old")
     trainer, states, _ = train.train(cfg)
-    runner.save_checkpoint(group, cfg.steps, states.replace(pref=None))
+    checkpoint.save(group.checkpoints, cfg.steps, states.replace(pref=None))
     _, _, trainer, step, restored = runner.restore_group(group)
     stored, model = _r_psi_now(trainer, restored)
     assert step == cfg.steps and np.abs(stored).max() > 0

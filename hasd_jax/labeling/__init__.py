@@ -1,4 +1,4 @@
-"""Real human feedback (issue 6): a local labeling web app, an offline reward model, a learned teacher.
+"""Real human feedback: a local labeling web app, an offline reward model, a learned teacher.
 
     python -m hasd_jax.labeling serve --run RUN_DIR     label segment pairs in the browser
     python -m hasd_jax.labeling export --run RUN_DIR --out labels.jsonl

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 from hasd_jax.labeling import LabelingError
@@ -31,7 +30,7 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
 
     s = sub.add_parser("serve", help="label segment pairs of a run in the browser")
-    s.add_argument("--run", required=True, help="run directory holding eval/rollouts.npz")
+    s.add_argument("--run", required=True, help="a run's directory, evaluated (its stored rollouts are cut into pairs)")
     s.add_argument("--dir", default=None, help="labeling folder (default <run>/labeling)")
     s.add_argument("--host", default="127.0.0.1", help="bind address (default localhost only)")
     s.add_argument("--port", type=int, default=8765, help="0 picks a free port")
@@ -119,7 +118,9 @@ def _train(a) -> int:
 def _export(a) -> int:
     from hasd_jax.labeling.export import export_labels
 
-    n = export_labels(a.dir or os.path.join(a.run, "labeling"), a.out)
+    from hasd_jax.rundir import RunPaths
+
+    n = export_labels(a.dir or RunPaths(a.run).labeling, a.out)
     print(f"exported {n} labels to {a.out}")
     return 0
 

@@ -106,3 +106,9 @@ def load_learned_teacher(path: str) -> Callable[[dict], jax.Array]:
 
     teacher.__name__ = f"learned:{os.path.basename(path)}"
     return teacher
+
+
+def teacher_for(name: str) -> Callable[[dict], jax.Array] | None:
+    """The teacher function `feedback.teacher` names where it is a saved model ('learned:<path>'),
+    else None (the trainer's default resolves every other name)."""
+    return load_learned_teacher(name.split(":", 1)[1]) if name.startswith("learned:") else None

@@ -1,8 +1,10 @@
-"""Live human-in-the-loop feedback (TEACHER=human): the trainer, at a feedback step's chunk
-boundary, hands this module the session's segment pairs and blocks until a person has answered them.
+"""Live human-in-the-loop feedback (TEACHER=human): at a feedback step's chunk boundary the training
+loop hands `HumanTeacher` the states; it serves the session's segment pairs and blocks until a person
+has answered them.
 
     session = LiveSession(root, room)            # serves the page once, for the whole run
     label, valid = ask_human(session, {"xy": xy}) # xy (Q, 2, L+1, 2) -> preference.py's labels
+    runner.train_group(rd, human=HumanTeacher(session))
 
 Each call is a new batch folder root/batch_NNN/ (its own queries.npz, labels.sqlite, img/), so
 answers stay durable and a restarted run can find what was already answered. The server keeps
@@ -13,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from typing import Any
 
 import numpy as np
 
@@ -97,3 +100,43 @@ def ask_human(session: LiveSession, segments: dict, timeout: float | None = None
     with open(os.path.join(app.label_dir, "answered.json"), "w") as f:
         json.dump({"n": n, "valid": int(valid.sum())}, f)
     return label, valid
+
+
+class HumanTeacher:
+    """TEACHER=human as the training loop's callback (`hasd_jax.loop.HumanSessions`): at a session,
+    propose each run's pairs, wait for a person's answers on the labeling page, then add them and
+    retrain the ensembles (one jitted call each side of the wait).
+
+    Batch folders are numbered by (session, run), so after a crash the same proposals (same key)
+    find the answers already stored and nothing is asked twice.
+    """
+
+    def __init__(self, session: LiveSession, timeout: float | None = None):
+        self.session, self.timeout = session, timeout
+
+    def __call__(self, trainer: Any, states: Any, step: int) -> Any:
+        import jax
+        import jax.numpy as jnp
+
+        live = self.session
+        key = jax.random.fold_in(jax.random.PRNGKey(trainer.cfg.seed), step)
+        x, feats = jax.jit(trainer.propose)(states, key)
+        feats = jax.device_get(feats)
+        runs = int(np.asarray(states.run_alpha).shape[0])
+        session = int(np.asarray(states.reward.sessions)[0])
+        labels, valids = [], []
+        for i in range(runs):
+            pos, prev = np.asarray(feats["pos"][i]), np.asarray(feats["prev_pos"][i])
+            xy = np.concatenate([prev[:, :, :1], pos], axis=2)  # (Q, 2, L + 1, 2)
+            start = np.asarray(feats["start_pos"][i])[:, :, 0] if "start_pos" in feats else None
+            live.batch = session * runs + i
+            print(f"feedback session {session + 1}, run {i}: label {xy.shape[0]} pairs at {live.url or '(starting)'}",
+                  flush=True)
+            label, valid = ask_human(live, {"xy": xy, "start_pos": start}, timeout=self.timeout)
+            labels.append(label)
+            valids.append(valid)
+        return jax.jit(trainer.apply)(states, x, jnp.asarray(np.stack(labels)), jnp.asarray(np.stack(valids)),
+                                      jax.random.fold_in(key, 1))
+
+    def close(self) -> None:
+        self.session.close()

@@ -14,7 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from envs_mjx.core import RoomSpec
+from hasd_jax.errors import ConfigError
 from hasd_jax.labeling import LabelingError
+from hasd_jax.rundir import RunDir, RunPaths
 
 QUERIES_FILE = "queries.npz"
 SELECTIONS = ("uniform", "disagreement")
@@ -45,28 +47,24 @@ class QuerySet:
 # ---------------------------------------------------------------------------------------------
 # The run directory
 def find_rollouts(run_dir: str) -> str:
-    """<run>/eval/rollouts.npz; a group directory is refused with the runs it holds."""
-    path = os.path.join(run_dir, "eval", "rollouts.npz")
-    if os.path.isfile(path):
-        return path
+    """A run's stored rollouts (RunPaths.rollouts); a group directory is refused with the runs it holds."""
+    run = RunPaths(run_dir)
+    if run.has_rollouts():
+        return run.rollouts()
     if not os.path.isdir(run_dir):
         raise LabelingError(f"no run directory at {run_dir}")
-    runs = sorted(d for d in os.listdir(run_dir) if os.path.isfile(os.path.join(run_dir, d, "eval", "rollouts.npz")))
+    runs = RunDir(run_dir).runs_with_rollouts()
     if runs:
         raise LabelingError(f"{run_dir} is a run group; give one run: {', '.join(runs)}")
-    raise LabelingError(f"no eval/rollouts.npz in {run_dir} (evaluate the run first)")
+    raise LabelingError(f"no rollouts in {run_dir} (evaluate the run first)")
 
 
 def run_env_name(run_dir: str) -> str:
-    """The env name from <run>/config.json (or the group's config.json one level up)."""
-    for path in (os.path.join(run_dir, "config.json"), os.path.join(os.path.dirname(os.path.abspath(run_dir)), "config.json")):
-        if os.path.isfile(path):
-            try:
-                with open(path) as f:
-                    return str(json.load(f)["config"]["env"])
-            except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
-                raise LabelingError(f"corrupt {path}: {type(e).__name__}") from None
-    raise LabelingError(f"no config.json in {run_dir} (needed for the env's room)")
+    """The env name from the run's config (or its group's)."""
+    try:
+        return RunPaths(run_dir).env_name()
+    except ConfigError as e:
+        raise LabelingError(str(e)) from None
 
 
 def room_for_env(env_name: str) -> RoomSpec:

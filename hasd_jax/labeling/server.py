@@ -27,6 +27,7 @@ from urllib.parse import parse_qs, urlsplit
 
 from envs_mjx.core import RoomSpec
 from hasd_jax.labeling import LabelingError
+from hasd_jax.rundir import RunPaths
 from hasd_jax.labeling.queries import QuerySet, open_query_set, room_for_env
 from hasd_jax.labeling.render import render_segment
 from hasd_jax.labeling.store import CHOICES, DB_FILE, LabelStore, valid_annotator
@@ -341,7 +342,7 @@ def make_app(run_dir: str, label_dir: str | None = None, annotator: str = "anony
     """Open (or create) the labeling folder of a run: query set, label database, room."""
     if not valid_annotator(annotator):
         raise LabelingError("annotator must be 1-64 characters of letters, digits, space, _ . @ -")
-    label_dir = label_dir or os.path.join(run_dir, "labeling")
+    label_dir = label_dir or RunPaths(run_dir).labeling
     os.makedirs(label_dir, exist_ok=True)
     qs, _ = open_query_set(label_dir, run_dir, queries=queries, segment=segment, seed=seed,
                            selection=selection, model_path=model_path)

@@ -70,20 +70,18 @@ def case_config(case: dict):
 
 def run_case(cfg_dict: dict, root: str) -> dict:
     """Train and evaluate one group from its stored config dict; its chunk lines and evaluations."""
-    from hasd_jax import runner
+    from hasd_jax import evaluate, runner
     from hasd_jax.config import config_from_dict
 
     cfg = config_from_dict(cfg_dict)
-    group = runner.create_group(cfg, root, "reference")
-    trainer, states = runner.train_group(group, progress=False)
-    runner.evaluate_group(group, trainer, states)
-    _, runs = runner.load_group(group)
+    rd = runner.create_group(cfg, root, "reference")
+    trainer, states = runner.train_group(rd, cfg, progress=False)
+    evaluate.evaluate_group(rd, trainer, states)
     out = {"chunks": {}, "eval": {}}
-    for r in runs:
-        lines = runner.read_metrics(os.path.join(group, r["name"], "metrics.jsonl"))
-        out["chunks"][r["name"]] = [{k: v for k, v in rec.items() if k not in WALL_CLOCK} for rec in lines]
-        with open(os.path.join(group, r["name"], "eval", "metrics.json")) as f:
-            out["eval"][r["name"]] = json.load(f)
+    for r in rd.load()[1]:
+        run = rd.run(r["name"])
+        out["chunks"][r["name"]] = [{k: v for k, v in rec.items() if k not in WALL_CLOCK} for rec in run.read_metrics()]
+        out["eval"][r["name"]] = run.read_eval()
     return out
 
 

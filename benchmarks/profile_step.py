@@ -12,8 +12,8 @@ one call of the bare-TQC loop, then reads the trace (Perfetto JSON) beside the c
   `jax.named_scope` / `jax.named_call` in train.py and tqc.py), read from each operation's HLO
   metadata, and the longest operations.
 
-    python -m experiments.profile_step --out results/bench/profile.json       # paper preset, 1 run
-    python -m experiments.profile_step --steps 150 --out /tmp/p.json         # CPU smoke
+    python -m benchmarks.profile_step --out results/bench/profile.json       # paper preset, 1 run
+    python -m benchmarks.profile_step --steps 150 --out /tmp/p.json         # CPU smoke
 
 On CPU the "device" is XLA's CPU runtime: the same tables, with CPU thunks in place of kernels.
 """
@@ -32,7 +32,7 @@ import time
 
 import jax
 
-from experiments.bench import bare_tqc_loop, prepared_step
+from benchmarks.bench import bare_tqc_loop, prepared_step
 
 # The named scopes of the step, innermost wins (critic_update inside the SAC block, and so on).
 SCOPES = ("act", "env_step", "score_r_psi", "buffer_write", "turn_over", "feedback", "switch", "sample",
@@ -216,7 +216,7 @@ def profile(env: str = "nav2d", method: str = "hasd", preset: str = "paper", run
     bare = summarise(bops, blines, op_scopes(bare_run.as_text()), bwall, total // U // runs)  # per block of utd
 
     dev = jax.devices()[0]
-    return {"command": "python -m experiments.profile_step " + " ".join(sys.argv[1:]), "env": env, "method": method,
+    return {"command": "python -m benchmarks.profile_step " + " ".join(sys.argv[1:]), "env": env, "method": method,
             "preset": preset, "runs": runs, "num_envs": cfg.num_envs, "utd": U, "batch_size": cfg.sac.batch_size,
             "device_kind": dev.device_kind, "backend": jax.default_backend(), "jax": jax.__version__,
             "full_step": full, "bare_tqc_per_block": bare,

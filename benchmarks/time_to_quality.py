@@ -1,4 +1,4 @@
-"""Wall-clock to reach a reference preset's skill quality, from learning curves (issue 7's fast mode).
+"""Wall-clock to reach a reference preset's skill quality, from learning curves (the `fast` preset against `paper`).
 
 Each group must have been trained with `--set curve_skills=N`, so every chunk's metrics.jsonl line
 carries `curve_coverage`, `curve_alignment_norm` and `train_s` (cumulative training seconds,
@@ -6,7 +6,7 @@ compiles included). The target of a run is the reference group's same-named run 
 a group reaches it at the first line whose coverage is within `--tolerance` of the target's and
 whose alignment_norm is too (or above). Writes curves.csv, time_to_quality.csv and curves.png.
 
-    python -m experiments.time_to_quality --groups fast=runs/nav2d/hasd/fast paper=runs/nav2d/hasd/paper \\
+    python -m benchmarks.time_to_quality --groups fast=runs/nav2d/hasd/fast paper=runs/nav2d/hasd/paper \\
         --reference paper --out results/nav2d_fast_vs_paper_curves
 """
 from __future__ import annotations
@@ -18,19 +18,20 @@ import os
 import sys
 from typing import Sequence
 
-from experiments.nav2d import write_csv
+from experiments.common import write_csv
 from hasd_jax import plots
-from hasd_jax.runner import read_metrics
+from hasd_jax.rundir import RunDir, RunPaths
 
 CURVE_KEYS = ("step", "train_s", "curve_coverage", "curve_alignment_norm")
 
 
 def read_curve(run_dir: str) -> list[dict]:
     """The curve lines of one run (lines without curve metrics, e.g. status lines, are skipped)."""
-    path = os.path.join(run_dir, "metrics.jsonl")
+    run = RunPaths(run_dir)
+    path = run.metrics
     if not os.path.exists(path):
-        raise ValueError(f"no metrics.jsonl in {run_dir}")
-    out = [{k: rec[k] for k in CURVE_KEYS} for rec in read_metrics(path) if all(k in rec for k in CURVE_KEYS)]
+        raise ValueError(f"no metrics in {run_dir}")
+    out = [{k: rec[k] for k in CURVE_KEYS} for rec in run.read_metrics() if all(k in rec for k in CURVE_KEYS)]
     if not out:
         raise ValueError(f"{path} has no learning-curve lines: train with --set curve_skills=N")
     return out
@@ -46,7 +47,7 @@ def reached(curve: Sequence[dict], target: dict, tolerance: float) -> dict | Non
 
 
 def runs_of(group: str) -> list[str]:
-    return sorted(d for d in os.listdir(group) if os.path.isfile(os.path.join(group, d, "metrics.jsonl")))
+    return RunDir(group).runs_with_metrics()
 
 
 def compare(groups: dict[str, str], reference: str, tolerance: float = 0.1) -> tuple[list[dict], list[dict]]:

@@ -10,8 +10,8 @@ device they ran on. `make bench` runs the whole list in one process:
 - the `fast` preset (16 envs per run, 4096 batch);
 - Hazard-Room Point's full HaSD step (paper preset) at 1 and 256 envs per run.
 
-    python -m experiments.bench --out results/bench/bench.json            # the full list (GPU)
-    python -m experiments.bench --runs 1 --steps 150 --no-rooms --out /tmp/b.json   # CPU smoke
+    python -m benchmarks.bench --out results/bench/bench.json            # the full list (GPU)
+    python -m benchmarks.bench --runs 1 --steps 150 --no-rooms --out /tmp/b.json   # CPU smoke
 """
 from __future__ import annotations
 
@@ -163,7 +163,7 @@ def main(runs: list[int] = (1, 5, 25, 125), steps: int = 1500, out: str | None =
         if out:
             os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
             with open(out, "w") as f:
-                json.dump({"command": "python -m experiments.bench " + " ".join(sys.argv[1:]), "rows": rows}, f,
+                json.dump({"command": "python -m benchmarks.bench " + " ".join(sys.argv[1:]), "rows": rows}, f,
                           indent=2)
     return rows
 

@@ -10,7 +10,7 @@ however few are needed. So `ls_iterations`, not `iterations`, is what a vmapped 
 cap at or above the iterations the search really needs returns the same trajectories. MJX users
 (MuJoCo Playground, LocoMuJoCo) cap both at a few. This script measures, per robot and setting:
 
-- the time of one env step (10 physics steps; one env), timed as experiments/bench_rooms.py times it
+- the time of one env step (10 physics steps; one env), timed as benchmarks/bench_rooms.py times it
   (vmapped, as training steps envs);
 - the Newton iterations and line-search evaluations the solve needs, counted by native MuJoCo on the
   same model, start and actions (MJX leaves its `solver_niter` unwritten);
@@ -24,9 +24,9 @@ statistics, not the xy gap, are the fidelity measure there. `--near-box` starts 
 of the Push-Room box, facing it, and `--action-bias` adds a constant to every action (forward for
 Point and Car), so that the rollouts push the box and its contacts reach the solver.
 
-    python -m experiments.rooms_solver --robots point car --settings 100/50 100/8 4/8 --out /tmp/solver.json
-    python -m experiments.rooms_solver --robots racecar ant --settings 100/50 100/50/euler --out /tmp/int.json
-    python -m experiments.rooms_solver --robots point car --push --near-box --action-bias 0.5 \
+    python -m benchmarks.rooms_solver --robots point car --settings 100/50 100/8 4/8 --out /tmp/solver.json
+    python -m benchmarks.rooms_solver --robots racecar ant --settings 100/50 100/50/euler --out /tmp/int.json
+    python -m benchmarks.rooms_solver --robots point car --push --near-box --action-bias 0.5 \
         --settings 100/50 100/8 --out /tmp/box.json
 """
 from __future__ import annotations
@@ -45,7 +45,7 @@ from mujoco import mjx
 
 from envs_mjx import make
 from envs_mjx.rooms.room import INTEGRATORS, ROBOTS, Room, start_qpos
-from experiments import bench_rooms
+from benchmarks import bench_rooms
 
 
 def _rollout_fn(env: Room):
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rooms_solver: --steps must be a multiple of 10, got {a.steps}", file=sys.stderr)
         return 2
     dev = jax.devices()[0]
-    out = {"command": "python -m experiments.rooms_solver " + " ".join(argv if argv is not None else sys.argv[1:]),
+    out = {"command": "python -m benchmarks.rooms_solver " + " ".join(argv if argv is not None else sys.argv[1:]),
            "device": dev.device_kind, "jax": jax.__version__, "rows": []}
     for robot in a.robots:
         out["rows"] += study(robot, settings, a.episodes, a.steps, a.calls, a.push, a.near_box, a.action_bias)

@@ -1,9 +1,9 @@
 """GPU kernel launches per training step, counted from XLA's GPU compile, with no GPU attached.
 
-At one run the Nav2D step is launch-bound on a GPU (stop 27: the ratio to the bare-TQC ceiling moved
-with kernel count, not with multiply-adds), so the launches per scan step of the full step against
+At one run the Nav2D step is launch-bound on a GPU (the ratio to the bare-TQC ceiling moves with the
+kernel count, not with multiply-adds), so the launches per scan step of the full step against
 those per block of the bare-TQC loop predict that ratio. This compiles both programs for a CUDA
-target described by a spec file (`experiments/gpu_specs/*.txtpb`: the device facts XLA's GPU
+target described by a spec file (`benchmarks/gpu_specs/*.txtpb`: the device facts XLA's GPU
 compiler uses) through JAX's compile-only topology, then counts, in each loop body of the compiled
 HLO, the instructions that launch a kernel (fusions, library calls, copies, sorts), by named scope.
 A while loop inside the step (the rooms' 9 looped physics substeps) counts its body once per
@@ -12,7 +12,7 @@ iteration of XLA's known trip count, and each iteration is also a device-to-host
 It needs JAX's CUDA plugin of the installed JAX version (`make install-cuda-aot`: a separate venv
 `.venv-cuda`, about 6 GB), but no GPU:
 
-    .venv-cuda/bin/python -m experiments.gpu_kernels [--runs 1] [--spec h100_sxm] [--out F.json]
+    .venv-cuda/bin/python -m benchmarks.gpu_kernels [--runs 1] [--spec h100_sxm] [--out F.json]
 
 GEMM autotuning is off (it needs the device), so a real GPU may pick other GEMM kernels; the count
 of launches does not depend on that choice.
@@ -56,7 +56,7 @@ def computations(hlo_text: str) -> dict[str, list[str]]:
 def launches(comps: dict[str, list[str]], name: str, scopes: dict[str, str]) -> collections.Counter:
     """Kernel launches of one computation by scope ('copy' for XLA's copies, '<while>' and '<cond>' for
     the nested control flow, whose bodies are counted as loops of their own); calls are inlined."""
-    from experiments.profile_step import scope_of
+    from benchmarks.profile_step import scope_of
 
     out = collections.Counter()
     for line in comps[name]:
@@ -100,7 +100,7 @@ def launches_with_inner_loops(comps: dict[str, list[str]], name: str, scopes: di
 
 def loop_bodies(hlo_text: str) -> list[dict]:
     """Every while loop of a compiled program: its body's launches per iteration, by scope."""
-    from experiments.profile_step import op_scopes
+    from benchmarks.profile_step import op_scopes
 
     comps, scopes = computations(hlo_text), op_scopes(hlo_text)
     rows = []
@@ -135,10 +135,10 @@ def compile_only_device(spec: str):
 def main(argv: list[str] | None = None) -> dict:
     # before JAX loads: the host runs nothing on a GPU (the CUDA plugin would look for one)
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from experiments.profile_step import step_parser, write_result
+    from benchmarks.profile_step import step_parser, write_result
 
     p = step_parser(__doc__)
-    p.add_argument("--spec", default="h100_sxm", help="a spec in experiments/gpu_specs/ or a .txtpb path")
+    p.add_argument("--spec", default="h100_sxm", help="a spec in benchmarks/gpu_specs/ or a .txtpb path")
     a = p.parse_args(argv)
     try:
         device = compile_only_device(a.spec)
@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from experiments.bench import bare_tqc_loop
+    from benchmarks.bench import bare_tqc_loop
     from hasd_jax.cli import parse_overrides
     from hasd_jax.config import ConfigError, make_config
     from hasd_jax.train import make_trainer, run_inputs
@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> dict:
     steps = [r for r in full if "env_step" in r["by_scope"] and "critic_update" in r["by_scope"]]
     step = max(steps or full, key=lambda r: r["launches"])  # no scopes (older code): the largest body
     block = max(bare, key=lambda r: r["launches"])
-    res = {"command": "python -m experiments.gpu_kernels " + " ".join(argv if argv is not None else sys.argv[1:]),
+    res = {"command": "python -m benchmarks.gpu_kernels " + " ".join(argv if argv is not None else sys.argv[1:]),
            "env": a.env, "method": a.method, "preset": a.preset, "runs": a.runs, "target": str(device),
            "spec": a.spec, "jax": jax.__version__,
            # inner loops (the rooms' physics substeps) run out by their trip counts

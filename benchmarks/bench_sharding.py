@@ -1,8 +1,8 @@
 """Throughput of a Nav2D alpha grid (HaSD, seeds x alphas vmapped) with its run axis sharded over
 1..all local devices (hasd_jax/sharding.py), beside the unsharded one-device path.
 
-    python -m experiments.bench_sharding --out results/bench/sharding_nav2d.json        # a multi-GPU host
-    XLA_FLAGS=--xla_force_host_platform_device_count=4 python -m experiments.bench_sharding \
+    python -m benchmarks.bench_sharding --out results/bench/sharding_nav2d.json        # a multi-GPU host
+    XLA_FLAGS=--xla_force_host_platform_device_count=4 python -m benchmarks.bench_sharding \
         --preset quick --seeds 2 --alphas 0,1 --steps 50 --devices 1,4 --set sac.hidden=(16,16)   # CPU smoke
 
 Per layout: compile and fill the buffer past the first update, compile the timed chunk length, then

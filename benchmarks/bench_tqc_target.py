@@ -1,13 +1,13 @@
 """The TQC critic step in three forms, timed in one process, alternately.
 
 `sort`: the reference's form (tqc_pytorch): sort the N*M pooled target atoms and keep the first
-N*M - k*N. `topk` (tqc's default, stop 29): find the k*N largest with top_k and mask them out of the
+N*M - k*N. `topk` (tqc's default): find the k*N largest with top_k and mask them out of the
 loss. `topk_fused`: the mask and the loss's written-out gradient (`tqc.quantile_huber_loss_fused`),
 a candidate for large batches on GPU. All give the same loss and gradient (tests/test_tqc.py); this
 prints what each costs per critic step (target, loss, gradient, Adam, Polyak), median over
 alternated blocks.
 
-    python -m experiments.bench_tqc_target [--batch 256] [--blocks 5] [--calls 100] [--out F.json]
+    python -m benchmarks.bench_tqc_target [--batch 256] [--blocks 5] [--calls 100] [--out F.json]
 """
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def main(batch: int = 256, blocks: int = 5, calls: int = 100, out: str | None = 
             jax.block_until_ready(st)
             ms[form].append((time.perf_counter() - t) * 1e3 / calls)
     dev = jax.devices()[0]
-    res = {"command": "python -m experiments.bench_tqc_target " + " ".join(sys.argv[1:]), "batch": batch,
+    res = {"command": "python -m benchmarks.bench_tqc_target " + " ".join(sys.argv[1:]), "batch": batch,
            "device_kind": dev.device_kind, "backend": jax.default_backend(), "jax": jax.__version__,
            "ms_per_critic_step": ms, "median_ms": {f: float(np.median(v)) for f, v in ms.items()}}
     med = res["median_ms"]

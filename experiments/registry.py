@@ -1,0 +1,69 @@
+"""Every experiment of the paper by name: the function that runs its command line, its scales and
+the files it writes under results/<name>/<scale>[_<k>k]/ (beside command.txt, the exact command).
+
+    python -m experiments NAME --scale smoke|quick|fast|paper [its flags]     (make experiment NAME=...)
+    python -m experiments --list
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+from typing import Callable
+
+from experiments import downstream, nav2d, nav2d_collapse, random_start_reward, rooms
+from experiments.common import SCALES
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    name: str
+    main: Callable[..., int]  # main(argv, prog): its command line, argv starting with the name
+    scales: tuple[str, ...]
+    outputs: tuple[str, ...]  # files under its results folder, command.txt aside
+    summary: str
+
+
+_FIGURE = ("metrics.csv", "figure.png")
+_HYPERVOLUME = _FIGURE + ("hypervolume.csv", "hypervolume.png")
+
+EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
+    Experiment("nav2d_skill_sets", nav2d.main, SCALES, _FIGURE, "the skills of every method on Nav2D"),
+    Experiment("nav2d_alpha", nav2d.main, SCALES, _FIGURE, "alpha-HaSD's skills at each alpha of its set"),
+    Experiment("nav2d_alpha_generalisation", nav2d.main, SCALES, _FIGURE,
+               "alpha-HaSD at alphas it was not trained on (interpolation, extrapolation)"),
+    Experiment("nav2d_pareto", nav2d.main, SCALES, _FIGURE, "every method against alpha-HaSD's Pareto front"),
+    Experiment("nav2d_budget", nav2d.main, SCALES, _HYPERVOLUME, "hypervolume against the feedback budget"),
+    Experiment("nav2d_query_selection", nav2d.main, SCALES, _HYPERVOLUME,
+               "uniform, disagreement and entropy query selection against the budget"),
+    Experiment("nav2d_conflicting", nav2d.main, SCALES, _FIGURE,
+               "alpha-HaSD with preferences that conflict with diversity (north-east, L-shape)"),
+    Experiment("nav2d_downstream", downstream.main, ("smoke", "quick", "paper"),
+               ("metrics.csv", "summary.csv", "figure.png", "config.json"),
+               "goal reaching with a meta-controller over each method's frozen skills (the paper's table)"),
+    Experiment("nav2d_random_start_reward", random_start_reward.main, SCALES, ("metrics.csv", "summary.csv"),
+               "why r_psi learns the hazards weakly from random starts"),
+    Experiment("nav2d_collapse", nav2d_collapse.main, ("smoke", "quick", "testbed", "paper"),
+               ("metrics.csv", "ablation.csv", "ablation.md", "figure.png", "probes.png"),
+               "HaSD's skill collapse, one cause at a time, with the collapse probe"),
+    Experiment("hazard_room_pareto", rooms.main, SCALES, ("metrics.csv", "hypervolume.csv", "figure.png"),
+               "Hazard-Room per robot: LSD, HaSD, alpha-HaSD and SMERL+PbRL on the Pareto front"),
+    Experiment("push_room_box_coverage", rooms.main, SCALES, ("metrics.csv", "box_coverage.csv", "figure.png"),
+               "Push-Room per robot: the box coverage of LSD's and HaSD's skills"),
+)}
+
+
+def listing() -> str:
+    width = max(map(len, EXPERIMENTS))
+    return "\n".join(f"{e.name:<{width}}  {'|'.join(e.scales):<28}  {e.summary}" for e in EXPERIMENTS.values())
+
+
+def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
+    """Run the experiment `argv[0]` names with the rest of `argv` as its flags."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "--list"):
+        print(f"usage: python -m {prog} NAME [--scale SCALE] [flags; NAME --help lists them]\n\n{listing()}")
+        return 0 if argv else 2
+    if argv[0] not in EXPERIMENTS:
+        print(f"error: unknown experiment {argv[0]!r}; known: {', '.join(EXPERIMENTS)}", file=sys.stderr)
+        return 2
+    return EXPERIMENTS[argv[0]].main(argv, prog=prog)

@@ -1,0 +1,219 @@
+"""The chunk loop: jitted chunks of the scan until the run's end, with hooks between them.
+
+    states, step = run_chunks(trainer, chunk, states, step, hooks)
+
+A hook sees the state before each chunk (and may replace it: the human teacher's session) and each
+chunk's result after it (the NaN guard, the metrics log, the checkpointer, the progress bar). Hooks
+run in the order given, so the NaN guard goes before the log and the checkpointer: a failed chunk
+is neither logged nor checkpointed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+import types
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hasd_jax import checkpoint, sharding
+from hasd_jax.errors import RunFailed
+from hasd_jax.rundir import RunPaths
+from hasd_jax.train import Trainer, summarise
+
+
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """What a hook sees after a chunk."""
+
+    step: int  # scan steps done, this chunk included
+    length: int  # scan steps of this chunk
+    index: int  # chunks run by this call, this one excluded
+    states: Any
+    log: dict  # `train.summarise`'s per-run means of the chunk's metrics
+    seconds: float  # the chunk's wall time
+
+    def env_steps(self, trainer: Trainer) -> int:
+        return self.step * trainer.cfg.num_envs
+
+
+class Hook:
+    """Work between chunks; every method is optional."""
+
+    def before(self, step: int, states: Any) -> Any:
+        return states
+
+    def after(self, chunk: Chunk) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def run_chunks(trainer: Trainer, chunk: Callable, states: Any, step: int, hooks: Sequence[Hook] = (),
+               stop_after_chunks: int | None = None) -> tuple[Any, int]:
+    """Run `chunk` (the jitted `Trainer.chunk`) from scan step `step` to the run's end, or for
+    `stop_after_chunks` chunks; returns the states and the scan step reached."""
+    index = 0
+    try:
+        while step < trainer.total_steps:
+            for h in hooks:
+                states = h.before(step, states)
+            n = trainer.next_chunk(step)
+            t0 = time.time()
+            states, m = chunk(states, step, n)
+            jax.block_until_ready(states)
+            seconds = time.time() - t0
+            step += n
+            done = Chunk(step=step, length=n, index=index, states=states,
+                         log=summarise(m, step * trainer.cfg.num_envs), seconds=seconds)
+            for h in hooks:
+                h.after(done)
+            index += 1
+            if stop_after_chunks is not None and index >= stop_after_chunks:
+                break
+    finally:
+        for h in hooks:
+            h.close()
+    return states, step
+
+
+# -----------------------------------------------------------------------------------------
+def finite_report(trainer: Trainer, states: Any, log: dict) -> str | None:
+    """Name the first module with a non-finite parameter or loss, or None.
+
+    A NaN loss makes its gradients and so its parameters NaN, so checking parameters catches it
+    even though chunk means skip NaN entries (NaN marks steps without an update).
+    """
+    modules = [("critic", "critic_loss", states.sac.critic), ("actor", "actor_loss", states.sac.actor),
+               ("phi", "phi_loss", states.phi.params)]
+    if states.reward is not None:
+        modules.append(("reward model", None, states.reward.params))
+    if states.disc is not None:
+        modules.append(("discriminator", "disc_loss", states.disc.params))
+    if states.extra is not None and trainer.method.extra_module is not None:
+        modules.append((*trainer.method.extra_module, states.extra.params))
+    for name, loss_key, params in modules:
+        if loss_key is not None and np.any(np.isinf(np.asarray(log.get(loss_key, []), np.float64))):
+            return f"{name} loss is not finite"
+        if not all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(params)):
+            return f"{name} parameters are not finite"
+    return None
+
+
+@dataclasses.dataclass
+class NanGuard(Hook):
+    """Stops training on a non-finite parameter or loss: a status line in every run's metrics.jsonl
+    (`runs`: those this process writes), then RunFailed naming the module. The last good
+    checkpoint stays."""
+
+    trainer: Trainer
+    runs: Sequence[RunPaths]
+    checkpoints: str
+
+    def after(self, chunk: Chunk) -> None:
+        bad = finite_report(self.trainer, chunk.states, chunk.log)
+        if bad is None:
+            return
+        at = chunk.env_steps(self.trainer)
+        for run in self.runs:
+            run.append_metrics({"step": at, "status": "failed", "reason": bad})
+        raise RunFailed(f"training stopped at step {at}: {bad}; last good checkpoint kept in {self.checkpoints}")
+
+
+@dataclasses.dataclass
+class MetricsLog(Hook):
+    """One metrics.jsonl line per run and chunk: the chunk's means, env-steps/s, the cumulative
+    training seconds, the learning curve (`curve`) and the reward model's state."""
+
+    trainer: Trainer
+    runs: Sequence[RunPaths]  # those this process writes (none on other processes)
+    curve: Callable[[Any], list[dict] | None] | None = None
+    train_s: float = 0.0  # training seconds before this call (a resumed run's)
+    sps: float = dataclasses.field(default=0.0, init=False)
+
+    def after(self, chunk: Chunk) -> None:
+        self.sps = chunk.length * self.trainer.cfg.num_envs / chunk.seconds
+        self.train_s += chunk.seconds
+        curves = self.curve(chunk.states) if self.curve is not None else None  # collective where sharded
+        reward = chunk.states.reward
+        if reward is not None and sharding.is_sharded(reward.sessions):
+            reward = _reward_view(reward)
+        for i, run in enumerate(self.runs):
+            rec = {k: (v[i] if isinstance(v, list) else v) for k, v in chunk.log.items()}
+            rec["sps"] = self.sps
+            rec["train_s"] = self.train_s
+            if curves is not None:
+                rec.update(curves[i])
+            if reward is not None:
+                rec["reward_sessions"] = int(reward.sessions[i])
+                rec["reward_accuracy"] = float(reward.accuracy[i])
+                rec["reward_labels"] = int(reward.data.valid[i].sum())
+            run.append_metrics(rec)
+
+
+def _reward_view(reward: Any) -> Any:
+    """The reward-model numbers logged per run, as host arrays (a sharded state's shards may sit on
+    other hosts)."""
+    v = sharding.to_host({"sessions": reward.sessions, "accuracy": reward.accuracy, "valid": reward.data.valid})
+    return types.SimpleNamespace(sessions=v["sessions"], accuracy=v["accuracy"],
+                                 data=types.SimpleNamespace(valid=v["valid"]))
+
+
+@dataclasses.dataclass
+class Checkpointer(Hook):
+    """A checkpoint every `every` chunks and at the run's end. It runs after the metrics log: a kill
+    in between leaves lines newer than the checkpoint, which a resume drops and recomputes; the
+    other order would lose a line."""
+
+    trainer: Trainer
+    directory: str
+    every: int
+
+    def after(self, chunk: Chunk) -> None:
+        if chunk.index % self.every == 0 or chunk.step >= self.trainer.total_steps:
+            checkpoint.save(self.directory, chunk.env_steps(self.trainer), chunk.states)
+
+
+@dataclasses.dataclass
+class ProgressBar(Hook):
+    """A tqdm bar of env steps, with the last chunk's env-steps/s."""
+
+    trainer: Trainer
+    step: int  # scan steps done before this call
+    runs: int
+    bar: Any = dataclasses.field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        from tqdm import tqdm
+
+        cfg = self.trainer.cfg
+        self.bar = tqdm(total=self.trainer.total_steps * cfg.num_envs, initial=self.step * cfg.num_envs, unit="step",
+                        dynamic_ncols=True, desc=f"{cfg.env}/{cfg.method} x{self.runs}")
+
+    def after(self, chunk: Chunk) -> None:
+        self.bar.update(chunk.length * self.trainer.cfg.num_envs)
+        self.bar.set_postfix(sps=f"{chunk.length * self.trainer.cfg.num_envs / chunk.seconds:,.0f}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+HumanTeacher = Callable[[Trainer, Any, int], Any]  # (trainer, states, scan step) -> states with the labels
+
+
+@dataclasses.dataclass
+class HumanSessions(Hook):
+    """TEACHER=human: before the chunk that follows a scheduled session step, hands the states to
+    `teacher` (a person's labels, `hasd_jax.labeling.live.HumanTeacher`), once per session."""
+
+    trainer: Trainer
+    teacher: HumanTeacher
+
+    def before(self, step: int, states: Any) -> Any:
+        steps = self.trainer.human_steps
+        if step in steps and int(np.asarray(states.reward.sessions)[0]) <= steps.index(step):
+            return self.teacher(self.trainer, states, step)
+        return states
