@@ -142,7 +142,8 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
 
 def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=(NAME,))
     p.add_argument("--scale", default="quick", choices=("smoke", "quick", "testbed", "paper"))
     p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick, testbed, paper)")

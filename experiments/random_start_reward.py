@@ -171,7 +171,8 @@ def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] != [NAME]:
         argv = [NAME] + argv
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=(NAME,))
     p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"))
     p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")

@@ -1,4 +1,4 @@
-"""The paper's Safety-Gymnasium experiments: `python -m experiments.rooms NAME --scale smoke|quick|fast|paper`.
+"""The paper's Safety-Gymnasium experiments: `python -m experiments NAME --scale smoke|quick|fast|paper`.
 
 - `hazard_room_pareto`: per robot, LSD, HaSD and alpha-HaSD (one point per alpha), and SMERL+PbRL on
   Point only (as the paper, "to minimise experimental workload"), as points (alignment_norm,
@@ -12,7 +12,7 @@ which on a GPU costs about one run's time. Rows say `method=lsd` for it.
 
 Each writes results/<name>/<scale>/: metrics.csv (one row per run and alpha), hypervolume.csv
 (hazard_room_pareto) or box_coverage.csv (push_room_box_coverage), figure.png and command.txt.
-Run groups live under <runs>/experiments/<scale>/ and are reused, as in experiments.nav2d.
+Run groups live under <runs>/experiments/<scale>/ and are reused (experiments/common.py).
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from envs_mjx.rooms.room import ROBOTS
-from experiments.nav2d import prepare_results, scale_config, train_eval, write_csv
+from experiments.common import SCALES, prepare_results, scale_config, train_eval, write_csv
 from hasd_jax import evaluate, plots
 
 EXPERIMENTS = ("hazard_room_pareto", "push_room_box_coverage")
@@ -147,11 +147,12 @@ def experiment(name: str, scale: str, seeds: int, results: str, runs: str, robot
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=EXPERIMENTS)
-    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"))
+    p.add_argument("--scale", default="quick", choices=SCALES)
     p.add_argument("--robots", default=None, help=f"comma-separated, default: all ({','.join(ROBOTS)}); smoke: point")
     p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")
     p.add_argument("--steps", type=int, default=None, help="env steps per run instead of the preset's")
@@ -162,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     bad = [r for r in robots if r not in ROBOTS]
     if bad:
         p.error(f"unknown robot {bad[0]!r}; choose from {', '.join(ROBOTS)}")
-    seeds, results = prepare_results(p, a, "experiments.rooms", argv)
+    seeds, results = prepare_results(p, a, prog, argv)
     experiment(a.name, a.scale, seeds, results, a.runs, robots, a.steps)
     print(f"wrote {results}")
     return 0

@@ -145,8 +145,9 @@ def cmd_eval(a: Eval) -> int:
 
     rd = RunDir(a.run)
     cfg, _ = rd.load()
-    _print_results(runner.evaluate_checkpoint(rd, alphas=parse_numbers(a.alphas, "alphas"), devices=a.devices,
-                                              sample_actions=a.sample_actions, teacher=teacher_for(cfg.feedback.teacher)))
+    results = runner.evaluate_checkpoint(rd, alphas=parse_numbers(a.alphas, "alphas"), devices=a.devices,
+                                         sample_actions=a.sample_actions, teacher=teacher_for(cfg.feedback.teacher))
+    _print_results(results)
     return 0
 
 

@@ -457,7 +457,7 @@ def validate(cfg: TrainConfig) -> None:
 
 def _check_budgets(cfg: TrainConfig) -> None:
     """A budget axis needs a reward model to spend it on, and simulated labels: a person labels every
-    run's queries in one session (runner.human_session), which is not split per budget."""
+    run's queries in one session (hasd_jax.labeling.live.HumanTeacher), which is not split per budget."""
     _check(isinstance(cfg.budgets, (tuple, list)), f"budgets must be a tuple of integers, got {cfg.budgets!r}")
     if not cfg.budgets:
         return

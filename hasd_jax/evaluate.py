@@ -17,6 +17,7 @@ import numpy as np
 from envs_mjx.core import RoomSpec
 from hasd_jax import plots, preference, probe, sharding, tqc
 from hasd_jax.config import TrainConfig
+from hasd_jax.methods import get_method
 from hasd_jax.rundir import RunDir, write_json
 from hasd_jax.train import Trainer
 
@@ -186,8 +187,6 @@ def hypervolume_2d(points: Sequence[Sequence[float]], reference: tuple[float, fl
 def eval_alphas(cfg: TrainConfig, alphas: tuple[float, ...] | None) -> tuple[float, ...] | None:
     """The alphas `evaluate_group` rolls out: those asked, else an alpha-input method's training set,
     else None (each run at its own alpha)."""
-    from hasd_jax.methods import get_method
-
     if alphas is not None:
         return tuple(alphas)
     return tuple(cfg.alpha_set) if get_method(cfg.method).alpha_input else None

@@ -408,7 +408,7 @@ class Trainer:
 
     @property
     def human(self) -> bool:
-        """Labels from a person: sessions run between chunks (`hasd_jax.runner`), not inside the scan."""
+        """Labels from a person: sessions run between chunks (`hasd_jax.loop.HumanSessions`), not inside the scan."""
         return self.method.reward_model and self.cfg.feedback.teacher == "human"
 
     def propose(self, states: RunState, key: jax.Array):

@@ -174,3 +174,7 @@ def test_the_registry_names_every_experiment(capsys):
     assert registry.main(["nav2d_everything"]) == 2
     assert "unknown experiment 'nav2d_everything'" in capsys.readouterr().err
     assert registry.main(["--list"]) == 0 and "nav2d_collapse" in capsys.readouterr().out
+    for e in registry.EXPERIMENTS.values():  # each takes its own name and flags under the one entry
+        with pytest.raises(SystemExit) as done:
+            e.main([e.name, "--help"], prog="experiments")
+        assert done.value.code == 0 and "python -m experiments" in capsys.readouterr().out

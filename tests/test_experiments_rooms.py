@@ -13,7 +13,7 @@ from hasd_jax import evaluate
 
 
 def _fake_train_eval(calls):
-    """Rows shaped like experiments.nav2d.train_eval's: coverage falls and alignment rises with alpha."""
+    """Rows shaped like experiments.common.train_eval's: coverage falls and alignment rises with alpha."""
     def fake(out, tag, cfg, alphas=None):
         calls.append((cfg.env, cfg.method, tag, cfg))
         run_alphas = cfg.alpha_set if cfg.method == "ahasd" else cfg.run_alphas
