@@ -30,13 +30,8 @@ def time_layout(cfg, devices: int | None, steps: int) -> dict:
     """Env-steps/s of `steps` scan steps of every run, the runs sharded over `devices` (None: the
     unsharded path)."""
     tr = make_trainer(cfg)
-    inputs = run_inputs(cfg)
-    rs = sharding.make_run_sharding(devices, cfg.num_runs)
-    if rs is None:
-        init, chunk = tr.jitted()
-    else:
-        init, chunk = rs.jitted(tr)
-        inputs = rs.pad(inputs)
+    shards = sharding.make_run_sharding(devices, cfg.num_runs)
+    init, chunk, inputs = sharding.programs(tr, run_inputs(cfg), shards)
     t = time.perf_counter()
     states = init(inputs)
     warm = tr.update_start  # whole episodes, so the chunks take the episode scan
@@ -52,8 +47,9 @@ def time_layout(cfg, devices: int | None, steps: int) -> dict:
     dt = time.perf_counter() - t
     per_run = steps * cfg.num_envs / dt
     total = per_run * cfg.num_runs
-    return {"devices": 0 if rs is None else rs.num_devices, "sharded": rs is not None, "runs": cfg.num_runs,
-            "padded_runs": cfg.num_runs if rs is None else rs.padded, "scan_steps": steps,
+    return {"devices": 0 if shards is None else shards.num_devices, "sharded": shards is not None,
+            "runs": cfg.num_runs,
+            "padded_runs": cfg.num_runs if shards is None else shards.padded, "scan_steps": steps,
             "env_steps_per_s_per_run": per_run, "env_steps_per_s_total": total,
             "runs_per_hour": total / cfg.steps * 3600, "seconds_timed": dt, "seconds_compile_and_warmup": setup}
 
