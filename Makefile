@@ -31,7 +31,7 @@ TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS)
 	$(if $(NAME),--name $(NAME)) \
 	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES))
 
-.PHONY: install install-test browser train eval test bench bench-sharding bench-rooms profile install-cuda-aot gpu-kernels experiment label reward-model clean
+.PHONY: install install-test browser train eval test bench bench-sharding bench-rooms profile install-cuda-aot gpu-kernels experiment report label reward-model clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -82,6 +82,9 @@ experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|fast|
 	$(BIN)/python -m experiments.nav2d $(NAME) --scale $(SCALE) $(if $(STEPS),--steps $(STEPS)) $(if $(filter command line,$(origin SEEDS)),--seeds $(SEEDS)) \
 		$(if $(ROBOTS),--robots $(ROBOTS)) $(if $(BUDGETS),--budgets $(BUDGETS)) $(if $(METHODS),--methods $(METHODS)) \
 		$(if $(STORED),--stored-evals)
+
+report: install  ## docs/results.md from the committed results/*/*/ (manifest.json, CSV, JSON, figures); rerun after adding a result
+	$(BIN)/python -m experiments.report
 
 label: install  ## make label RUN=runs/nav2d/hasd/<name>/<run> [PORT=8765 ANNOTATOR=me]
 	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
