@@ -140,7 +140,7 @@ def main(runs: list[int] = (1, 5, 25, 125), steps: int = 1500, out: str | None =
          overrides: dict | None = None) -> list[dict]:
     """Every row in one process; the JSON is rewritten after each row, so a cut run keeps its rows.
 
-    `only` keeps the rows of those kinds (ROW_KINDS), in the usual order: a short GPU call can time
+    `only` keeps the rows of those kinds (ROW_KINDS), in the usual order: a short job can time
     the rows it needs first. `overrides` (config keys, as `--set`) go to every kept row's config."""
     rows, ceilings = [], {}
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), jax {jax.__version__}", flush=True)

@@ -1,16 +1,15 @@
-"""Benchmark: the rooms' physics step now against MJX's plain step, in one process.
+"""Benchmark: the rooms' physics step against MJX's plain step, in one process.
 
-Stop 18 changed `Room.physics` in two ways that leave the trajectory unchanged:
+`Room.physics` differs from MJX's plain step in two ways that leave the trajectory unchanged:
 - sensors are computed once per env step (at the last substep, as native mj_step records them)
   instead of in every one of the 10 substeps;
-- Point's geoms no longer collide with the floor (a contact at distance 0 that never exerts a force),
+- Point's geoms do not collide with the floor (a contact at distance 0 that never exerts a force),
   so Hazard-Room Point has no contact and MJX skips the constraint solver.
 
-`plain` is the step before that change: `mjx.step` in every substep, on the model with Point's floor
-contact. Both run the same random actions from the same start through `Room.advance`, so the rows
-also report the largest state difference between the two after the timed calls. `--one-loop` adds
-stop 18's first committed form (one loop body carrying the last forward state; slower on a GPU),
-`--unroll` the current form with its substeps unrolled.
+`plain` is `mjx.step` in every substep, on the model with Point's floor contact. Both run the same
+random actions from the same start through `Room.advance`, so the rows also report the largest state
+difference between the two after the timed calls. `--one-loop` adds a one-loop form (one loop body
+carrying the last forward state; slower on a GPU), `--unroll` `Room.physics` with its substeps unrolled.
 
     python -m experiments.bench_room_physics --out /tmp/physics.json                      # GPU: Point, both rooms, 1 and 256 envs
     python -m experiments.bench_room_physics --robots point car --num-envs 1 --out /tmp/p.json
@@ -36,8 +35,8 @@ from hasd_jax.config import ROOM_LS_ITERATIONS
 
 
 def with_point_floor_contact(model: mujoco.MjModel) -> mujoco.MjModel:
-    """A copy of a room model with Point's geoms touching the floor again (contype 4 -> 1), as
-    before stop 18; other robots' models come back unchanged."""
+    """A copy of a room model with Point's geoms touching the floor (contype 4 -> 1), as MJX's plain
+    model has them; other robots' models come back unchanged."""
     m = model.__copy__()
     agent = m.body("agent").id
     point_geoms = (m.geom_bodyid == agent) & (m.geom_contype == 4)
@@ -48,7 +47,7 @@ def with_point_floor_contact(model: mujoco.MjModel) -> mujoco.MjModel:
 
 
 def plain_physics(env: Room) -> tuple[Callable, mjx.Data]:
-    """MJX's own step in every substep, on the model before stop 18 (Point touching the floor)."""
+    """MJX's own step in every substep, on the model with Point touching the floor."""
     m = with_point_floor_contact(env.mj_model)
     sys_plain = mjx.put_model(m)
     d = mujoco.MjData(m)
@@ -63,7 +62,7 @@ def plain_physics(env: Room) -> tuple[Callable, mjx.Data]:
 
 
 def one_loop_physics(env: Room) -> Callable:
-    """Stop 18's committed form: one loop body for all substeps, carrying the last substep's forward
+    """A one-loop form: one loop body for all substeps, carrying the last substep's forward
     state beside the data; sensors from it after the loop. The same trajectory as `Room.physics`
     (which writes the last substep out after a loop of the others), kept to time the two."""
     def physics(data: mjx.Data, ctrl: jax.Array) -> mjx.Data:
@@ -91,7 +90,7 @@ def bench_pair(robot: str, push: bool, num_envs: int, steps: int, calls: int, ls
     first = env.reset(None)
     starts = {"now": first, "plain": first.replace(pipeline_state=plain_data)}
     fns = {"now": make_rollout(env, env.physics, num_envs, steps), "plain": make_rollout(env, plain, num_envs, steps)}
-    if one_loop:  # stop 18's committed form (one loop body carrying the last forward state)
+    if one_loop:  # one loop body carrying the last forward state
         starts["one_loop"] = first
         fns["one_loop"] = make_rollout(env, one_loop_physics(env), num_envs, steps)
     if unroll:  # the same physics with its substeps unrolled (no while loop)
@@ -139,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ls-iterations", type=int, default=ROOM_LS_ITERATIONS)
     p.add_argument("--unroll", action="store_true", help="also time the physics with its substeps unrolled")
     p.add_argument("--one-loop", action="store_true",
-                   help="also time stop 18's one-loop form (the last forward state carried through the loop)")
+                   help="also time a one-loop form (the last forward state carried through the loop)")
     a = p.parse_args(argv)
     rows = []
     print(f"{'env':22s}{'envs':>6s}{'plain steps/s':>15s}{'now steps/s':>13s}{'speedup':>9s}{'max |dq|':>10s}")

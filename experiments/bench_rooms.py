@@ -5,10 +5,9 @@ Each timed call is one jitted `lax.scan` of `--steps-per-call` env steps (random
 apart. `--compile-workers 4` compiles the rows side by side first: on a GPU the slow robots take a
 minute each to compile and seconds to time. Prints a table and writes JSON to `--out`. The
 physics is what training steps: the robot's own integrator and the room presets' line-search cap of
-8 (`hasd_jax.config.ROOM_LS_ITERATIONS`); `--ls-iterations 50` is MuJoCo's default, which the rows
-before stop 16 used.
+8 (`hasd_jax.config.ROOM_LS_ITERATIONS`); `--ls-iterations 50` is MuJoCo's default.
 
-    python experiments/bench_rooms.py --out results/bench_rooms.json            # GPU: all robots, 1 and 256 envs
+    python experiments/bench_rooms.py --out /tmp/bench_rooms.json               # GPU: all robots, 1 and 256 envs
     python experiments/bench_rooms.py --quick --out /tmp/bench_rooms.json       # CPU smoke: Point and Car, 1 and 16 envs
     python experiments/bench_rooms.py --robots racecar ant --integrator euler --out /tmp/euler.json   # RK4's cost
     python experiments/bench_rooms.py --robots car doggo --ls-iterations 50 --out /tmp/mujoco_default.json   # the cap's saving
@@ -124,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--unroll", action="store_true", help="unroll the physics substeps (no while loop)")
     p.add_argument("--ls-iterations", type=int, default=ROOM_LS_ITERATIONS,
                    help=f"MuJoCo opt.ls_iterations (default {ROOM_LS_ITERATIONS}, the room presets' cap; "
-                        "50 is MuJoCo's own, which rows before stop 16 used)")
+                        "50 is MuJoCo's own)")
     args = p.parse_args(argv)
 
     robots = args.robots or (["point", "car"] if args.quick else list(ROBOTS))

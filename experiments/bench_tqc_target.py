@@ -1,7 +1,7 @@
 """The TQC critic step in three forms, timed in one process, alternately.
 
 `sort`: the reference's form (tqc_pytorch): sort the N*M pooled target atoms and keep the first
-N*M - k*N. `topk` (tqc's default, stop 29): find the k*N largest with top_k and mask them out of the
+N*M - k*N. `topk` (tqc's default): find the k*N largest with top_k and mask them out of the
 loss. `topk_fused`: the mask and the loss's written-out gradient (`tqc.quantile_huber_loss_fused`),
 a candidate for large batches on GPU. All give the same loss and gradient (tests/test_tqc.py); this
 prints what each costs per critic step (target, loss, gradient, Adam, Polyak), median over

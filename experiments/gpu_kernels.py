@@ -1,7 +1,7 @@
 """GPU kernel launches per training step, counted from XLA's GPU compile, with no GPU attached.
 
-At one run the Nav2D step is launch-bound on a GPU (stop 27: the ratio to the bare-TQC ceiling moved
-with kernel count, not with multiply-adds), so the launches per scan step of the full step against
+At one run the Nav2D step is launch-bound on a GPU (its ratio to the bare-TQC ceiling follows the
+kernel count, not the multiply-adds), so the launches per scan step of the full step against
 those per block of the bare-TQC loop predict that ratio. This compiles both programs for a CUDA
 target described by a spec file (`experiments/gpu_specs/*.txtpb`: the device facts XLA's GPU
 compiler uses) through JAX's compile-only topology, then counts, in each loop body of the compiled

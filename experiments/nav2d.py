@@ -77,8 +77,8 @@ def _trained(group: str, cfg) -> bool:
 
 
 def _resumable(group: str, cfg) -> bool:
-    """A group cut before its end (a GPU call's time limit) with this exact config and a checkpoint:
-    the next call of the same experiment continues it instead of starting over."""
+    """A group cut before its end (a job's time limit) with this exact config and a checkpoint:
+    the next run of the same experiment continues it instead of starting over."""
     return _holds(group, cfg, "checkpoints")
 
 

@@ -1,4 +1,4 @@
-"""Wall-clock to reach a reference preset's skill quality, from learning curves (issue 7's fast mode).
+"""Wall-clock to reach a reference preset's skill quality, from learning curves (e.g. the fast preset against paper).
 
 Each group must have been trained with `--set curve_skills=N`, so every chunk's metrics.jsonl line
 carries `curve_coverage`, `curve_alignment_norm` and `train_s` (cumulative training seconds,
@@ -7,7 +7,7 @@ a group reaches it at the first line whose coverage is within `--tolerance` of t
 whose alignment_norm is too (or above). Writes curves.csv, time_to_quality.csv and curves.png.
 
     python -m experiments.time_to_quality --groups fast=runs/nav2d/hasd/fast paper=runs/nav2d/hasd/paper \\
-        --reference paper --out results/nav2d_fast_vs_paper_curves
+        --reference paper --out results/nav2d_fast_vs_paper/fast-paper_480k-240k_1s_h200
 """
 from __future__ import annotations
 

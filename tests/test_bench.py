@@ -44,7 +44,7 @@ def test_bench_room_physics_pairs_identical_trajectories(tmp_path):
     assert row["max_qpos_diff"] == 0.0 and row["max_obs_diff"] < 1e-5
     assert row["now_env_steps_per_s"] > 0 and row["plain_env_steps_per_s"] > 0
     assert row["speedup"] == round(row["now_env_steps_per_s"] / row["plain_env_steps_per_s"], 3)
-    assert row["one_loop_max_qpos_diff"] == 0.0  # stop 18's one-loop form: the same trajectory
+    assert row["one_loop_max_qpos_diff"] == 0.0  # the one-loop form: the same trajectory
 
 
 def test_rooms_solver_known_answer_and_bad_settings(tmp_path, capsys):

@@ -3,8 +3,8 @@ and HaSD, over two seeds, enters hazards less than LSD. Also checks the run dire
 
 LSD is the alpha = 0 run of the HaSD group: its reward is LSD's exactly, and one vmapped group of the
 runs costs a CPU less than separate groups (one compile). Two seeds, because one quick run of HaSD is
-not reliably safer than LSD: over stops 27-31's code, seed 0's HaSD hazard rate ranged from 0.010 to
-0.059 with rounding-level changes to the TQC target and to Adam, against LSD's 0.048-0.057."""
+not reliably safer than LSD: rounding-level changes to the TQC target or to Adam move seed 0's HaSD
+hazard rate between 0.010 and 0.059, against LSD's 0.048-0.057."""
 import json
 import os
 

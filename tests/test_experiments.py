@@ -141,7 +141,7 @@ def test_bad_options_are_rejected(argv, capsys):
 
 
 def test_a_cut_group_is_resumed_not_retrained(tmp_path, capsys):
-    """A GPU call's time limit cuts an experiment mid-group: the same experiment, run again, continues
+    """A job's time limit cuts an experiment mid-group: the same experiment, run again, continues
     that group from its checkpoint (same config) and ends with one metrics line per logged step."""
     from test_sharding import TINY as tiny
 

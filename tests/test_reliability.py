@@ -1,4 +1,4 @@
-"""Issue 8: exact resume after SIGKILL, the NaN guard, broken checkpoints, 30+ bad configs."""
+"""Exact resume after SIGKILL, the NaN guard, broken checkpoints, 30+ bad configs."""
 import json
 import os
 import signal
@@ -191,7 +191,7 @@ def test_cli_parsers_reject_garbage():
 
 
 def test_set_of_a_flagged_field_is_one_error_line(tmp_path, capsys):
-    """`--set num_envs=2` used to reach make_config twice (a TypeError traceback); now one line, rc 2."""
+    """`--set num_envs=2` (a field with its own flag) is one error line and rc 2, not a traceback."""
     from hasd_jax.cli import main
 
     assert main(["train", "--set", "num_envs=2", "--out", str(tmp_path)]) == 2
