@@ -1,5 +1,5 @@
 """`nav2d_random_start_reward`: why HaSD's skills on the downstream task's random-start Nav2D are
-barely safer than LSD's (README, "Downstream goal reaching").
+barely safer than LSD's (docs/results.md, nav2d_downstream).
 
 The Nav2D teacher scores r_t = |p_t - p_0| + |p_t - p_{t-1}| - 1[hazard]. With a random start, p_0 is
 not in the observation, so r_psi(s, a) cannot represent the first (largest) term: the labels look
