@@ -45,6 +45,8 @@ VARIANTS: dict[str, tuple[str, Overrides]] = {
     "temperature": ("cleanRL's temperature schedule: critic lr, a step per critic step", _temperature),
     "dsd_scale_5": ("r = alpha r_psi + 5 r_DSD (alpha / 5 in the paper's equation)",
                     lambda cfg: {"skill.dsd_scale": 5.0}),
+    "dsd_scale_10": ("r = alpha r_psi + 10 r_DSD (alpha / 10 in the paper's equation; CSD's --sac_scale_reward 10)",
+                     lambda cfg: {"skill.dsd_scale": 10.0}),
     "next_state": ("r_psi(s') in place of r_psi(s, a)", lambda cfg: {"feedback.reward_input": "next_state"}),
     "pessimism": ("the policy's r_psi = ensemble mean - 1 std", lambda cfg: {"feedback.pessimism": 1.0}),
     "disagreement": ("queries picked by ensemble disagreement (BPref)",

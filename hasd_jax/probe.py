@@ -64,11 +64,12 @@ def cast_rays(env: Any, headings: int = HEADINGS) -> dict[str, np.ndarray]:
 
 
 def ray_returns(trainer: Any, reward_params: Any, phi_params: Any, rays: dict) -> tuple[np.ndarray | None, np.ndarray]:
-    """(R_psi (H,) under the policy's r_psi, or None without a reward model; phi(s_T) - phi(s_0) (H, z_dim))."""
+    """(R_psi (H,) under the policy's r_psi, or None without a reward model; k (phi(s_T) - phi(s_0)) (H, z_dim),
+    with k = skill.dsd_scale, the weight the policy's reward gives r_DSD)."""
     obs = jnp.asarray(rays["obs"])
     ends = lsd.phi_input(trainer.phi_m, jnp.stack([obs[:, 0], obs[:, -1]], 1))
     phi = trainer.phi_m.net.apply(phi_params, ends)
-    dphi = np.asarray(phi[:, 1] - phi[:, 0])
+    dphi = trainer.cfg.skill.dsd_scale * np.asarray(phi[:, 1] - phi[:, 0])
     if reward_params is None:
         return None, dphi
     x = preference.reward_input(trainer.cfg.feedback, obs[:, :-1], jnp.asarray(rays["action"]), obs[:, 1:])
