@@ -1,13 +1,16 @@
 """Why HaSD's Nav2D skills collapse, one cause at a time: `python -m experiments.nav2d nav2d_collapse`.
 
-Each variant is one HaSD group with alpha 0 and the paper's 0.2 over the same seeds, so every row has
-its own alpha = 0 control (LSD's reach under the same settings, its reward model trained but unused).
+Each variant changes one thing of a `baseline` that collapses (PEBBLE's query pool read as 100 Nav2D
+episodes, the temperature stepped at the actor's lr), and is one HaSD group with alpha 0 and the paper's
+0.2 over the same seeds, so every row has its own alpha = 0 control (LSD's reach under the same
+settings, its reward model trained but unused).
 Every run is evaluated with the collapse probe (`hasd_jax.probe`). Writes results/nav2d_collapse/<tag>/:
 metrics.csv (one row per run), ablation.csv and ablation.md (per variant and alpha: the mean over seeds
 and its range), figure.png (the alpha = 0.2 skills of the first seed per variant), probes.png (their
 probes) and command.txt.
 
-Variants (`--variants`, comma-separated; default all): see VARIANTS; `a+b` combines two. Scales: `smoke` (CI), `quick` (the
+Variants (`--variants`, comma-separated; default all): see VARIANTS, or `key=value` for a number of
+PARAMETERS (e.g. `dsd_scale=3`); `a+b` combines two. Scales: `smoke` (CI), `quick` (the
 CPU preset), `testbed` (the quick preset with the paper's updates per env step, where the collapse shows
 on a CPU) and `paper` (a GPU).
 """
@@ -36,9 +39,20 @@ def _temperature(cfg: TrainConfig) -> dict[str, Any]:
     return {"sac.alpha_lr": cfg.sac.critic_lr, "sac.compensate_delay": True}
 
 
-# name -> (what it changes, overrides given the variant's base config)
+def baseline(scale: str) -> dict[str, Any]:
+    """The collapsing reading of the paper that every named variant changes one thing of: PEBBLE's query
+    pool as 100 Nav2D episodes (7,500 transitions), and the entropy temperature stepped once per actor
+    step at the actor's lr (at the testbed, the lr that moves it as far per env step as that does at the
+    paper preset's 2 actor steps per env step: 0.5 actor steps per env step there, so 4e-4)."""
+    return {"feedback.query_window": 7_500, "sac.compensate_delay": False,
+            "sac.alpha_lr": 4e-4 if scale == "testbed" else None}
+
+
+# name -> (what it changes of the baseline, its overrides given the variant's base config)
 VARIANTS: dict[str, tuple[str, Overrides]] = {
-    "preset": ("the preset as it is", lambda cfg: {}),
+    "baseline": ("the baseline itself", lambda cfg: {}),
+    "preset": ("the preset as it is, not the baseline (its query window and temperature are the two below)",
+               lambda cfg: {}),
     "window_100k": ("queries from the newest 100K transitions (BPref's 100 episodes x 1000 steps)",
                     lambda cfg: {"feedback.query_window": 100_000}),
     "window_all": ("queries from the whole buffer", lambda cfg: {"feedback.query_window": 0}),
@@ -57,12 +71,37 @@ VARIANTS: dict[str, tuple[str, Overrides]] = {
                          lambda cfg: {"feedback.teacher_beta": 1.0}),
 }
 
-# The quick preset with the paper's updates and entropy temperature per env step: 4 envs with UTD 4 (one
-# critic step per env step, against the quick preset's 0.25) and the temperature from 1 (log 0) with a
-# lr that moves it as far per env step as the paper preset's 1e-4 per actor step at 2 actor steps per
-# env step does (here 0.5 actor steps per env step: 4e-4). The quick preset starts it at 0.01, so its
-# skills form before the first feedback session; the paper's do not.
-TESTBED = {"num_envs": 4, "sac.utd": 4, "sac.init_log_alpha": 0.0, "sac.alpha_lr": 4e-4}
+# `key=value` variants set one number: e.g. dsd_scale=3, teacher_beta=2
+PARAMETERS = {"dsd_scale": "skill.dsd_scale", "teacher_beta": "feedback.teacher_beta",
+              "query_window": "feedback.query_window", "equal_threshold": "feedback.equal_threshold",
+              "pessimism": "feedback.pessimism"}
+
+
+def _changes(part: str, cfg: TrainConfig) -> dict[str, Any]:
+    """The overrides of one named or `key=value` variant."""
+    if "=" in part:
+        key, value = part.split("=", 1)
+        number = float(value)
+        return {PARAMETERS[key]: int(number) if key == "query_window" else number}
+    return VARIANTS[part][1](cfg)
+
+
+def _known(part: str) -> bool:
+    if "=" not in part:
+        return part in VARIANTS
+    key, value = part.split("=", 1)
+    try:
+        float(value)
+    except ValueError:
+        return False
+    return key in PARAMETERS
+
+
+# The quick preset with the paper's updates per env step and its initial entropy temperature: 4 envs with
+# UTD 4 (one critic step per env step, against the quick preset's 0.25) and the temperature from 1 (log 0;
+# the quick preset starts it at 0.01, so its skills form before the first feedback session whatever the
+# temperature's schedule). The baseline's temperature schedule at this scale is in `baseline`.
+TESTBED = {"num_envs": 4, "sac.utd": 4, "sac.init_log_alpha": 0.0}
 
 # columns of ablation.csv: mean and range over seeds
 SUMMARY_KEYS = ("coverage", "hazard_rate", "skills_in_hazard", "alignment_norm", "rpsi_pair_agreement",
@@ -72,11 +111,13 @@ SUMMARY_KEYS = ("coverage", "hazard_rate", "skills_in_hazard", "alignment_norm",
 
 def variant_config(scale: str, seeds: int, steps: int | None, alphas: tuple[float, ...], variant: str,
                    extra: dict[str, Any] | None = None) -> TrainConfig:
-    """The HaSD group of one variant (`a+b`: both) at a scale (`extra`: overrides for every variant)."""
+    """The HaSD group of one variant (`a+b`: both) at a scale (`extra`: overrides for every variant). Every
+    variant changes the baseline, but one that starts with `preset`, which changes the preset itself."""
     preset = "quick" if scale == "testbed" else scale
-    base = {**(TESTBED if scale == "testbed" else {}), **(extra or {})}
+    start = {} if variant.split("+")[0] == "preset" else baseline(scale)
+    base = {**(TESTBED if scale == "testbed" else {}), **start, **(extra or {})}
     cfg = nav2d.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **base)
-    changes = {k: v for part in variant.split("+") for k, v in VARIANTS[part][1](cfg).items()}
+    changes = {k: v for part in variant.split("+") for k, v in _changes(part, cfg).items()}
     return nav2d.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **{**base, **changes})
 
 
@@ -148,7 +189,8 @@ def main(argv: list[str] | None = None, prog: str = "experiments.nav2d") -> int:
     p.add_argument("--scale", default="quick", choices=("smoke", "quick", "testbed", "paper"))
     p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick, testbed, paper)")
     p.add_argument("--steps", type=int, default=None)
-    p.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {','.join(VARIANTS)}")
+    p.add_argument("--variants", default=",".join(VARIANTS),
+                   help=f"comma-separated, of {','.join(VARIANTS)} or key=value of {','.join(PARAMETERS)}; a+b combines")
     p.add_argument("--alphas", default="0,0.2")
     p.add_argument("--set", nargs="*", default=[], help="overrides for every variant: feedback.query_window=0 ...")
     p.add_argument("--results", default=None)
@@ -156,7 +198,7 @@ def main(argv: list[str] | None = None, prog: str = "experiments.nav2d") -> int:
     p.add_argument("--stored-evals", action="store_true", help="read stored evaluations, never train")
     a = p.parse_args(argv)
     variants = tuple(v.strip() for v in a.variants.split(",") if v.strip())
-    bad = [v for v in variants if any(part not in VARIANTS for part in v.split("+"))]
+    bad = [v for v in variants if not all(_known(part) for part in v.split("+"))]
     if bad or not variants:
         p.error(f"--variants must name some of {','.join(VARIANTS)}, got {a.variants!r}")
     from hasd_jax.cli import parse_overrides

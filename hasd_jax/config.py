@@ -84,9 +84,11 @@ class FeedbackConfig:
     stop_accuracy: float = 0.97
     selection: str = "uniform"
     candidates: int = 10  # disagreement/entropy draw this many times `queries` candidates
-    # query candidates come from the newest episodes holding this many transitions (0: the whole buffer);
-    # BPref/PEBBLE draws from its last 100 episodes of 1000 steps, i.e. 100K transitions
-    query_window: int = 7_500
+    # query candidates come from the newest episodes holding this many transitions (0: the whole buffer):
+    # BPref/PEBBLE's reward_model.py draws from its last 100 episodes of 1000 steps, i.e. 100K transitions
+    # (100 Nav2D episodes would be 7,500, less than one feedback interval, so every session would label
+    # only the skills of the moment)
+    query_window: int = 100_000
     # what r_psi reads: "state_action" r_psi(s, a) as PEBBLE, or "next_state" r_psi(s') (a departure)
     reward_input: str = "state_action"
     # the policy's reward is the ensemble's mean - pessimism * its std (0: the mean, as PEBBLE; a departure)
@@ -222,6 +224,15 @@ class TrainConfig:
 ROOM_LS_ITERATIONS = 8
 
 
+def reference_temperature(sac: SACConfig) -> SACConfig:
+    """The entropy temperature as cleanRL's SAC (sac_continuous_action.py) and tqc_pytorch tune it: its Adam at
+    the critic's lr (cleanRL's `q_lr`), one step per critic step (cleanRL's delayed update runs
+    `policy_frequency` actor and temperature steps after every `policy_frequency` critic steps; TQC steps
+    both every step). Stepped once per actor step at the actor's lr instead, it anneals 6x slower per env
+    step at the paper preset, and the skills have not formed when feedback starts."""
+    return replace(sac, alpha_lr=sac.critic_lr, compensate_delay=True)
+
+
 def paper_preset(env: str) -> dict[str, Any]:
     """Appendix values: Nav2D or Safety-Gymnasium (rooms). Nav2D adds a learning curve of 500 skills
     per chunk (a GPU rolls them out in well under a second; the curve shows when a run is done); the
@@ -229,13 +240,13 @@ def paper_preset(env: str) -> dict[str, Any]:
     if env.startswith("nav2d"):
         return dict(
             steps=1_000_000, num_envs=1, chunk=25_000, curve_skills=500,
-            sac=SACConfig(), skill=SkillConfig(), feedback=FeedbackConfig(),
+            sac=reference_temperature(SACConfig()), skill=SkillConfig(), feedback=FeedbackConfig(),
         )
     long = any(r in env for r in ("doggo", "ant"))
     return dict(
         steps=10_000_000 if long else 5_000_000, num_envs=1, chunk=50_000, eval_skills=1000,
         ls_iterations=ROOM_LS_ITERATIONS,
-        sac=SACConfig(hidden=(512, 512), critic_lr=1e-4, actor_lr=3e-5),
+        sac=reference_temperature(SACConfig(hidden=(512, 512), critic_lr=1e-4, actor_lr=3e-5)),
         skill=SkillConfig(phi_hidden=(512, 512), phi_lr=1e-4),
         feedback=FeedbackConfig(segment=50, queries=280, frequency=50_000, start=150_000, batch_size=256),
     )
@@ -249,14 +260,14 @@ def fast_preset(env: str) -> dict[str, Any]:
     sequential steps; a 4096-batch step still costs 5.7x a 256-batch one on an H200 at Nav2D's
     widths (measured: 2.8x the paper preset's env-steps/s, not 16x). Feedback schedule,
     learning start and buffer size stay in env steps, as in `paper`. So does the entropy temperature's
-    schedule: Adam moves log(alpha) by about its lr per actor step, and a fast run makes 16x fewer
-    actor steps per env step, so its temperature lr is 16x the actor lr. Without that the policy
-    stayed near-uniform past 100K env steps on an H200 (README, "Fast against paper preset").
+    schedule: Adam moves log(alpha) by about its lr per temperature step, and a fast run makes 16x fewer
+    of them per env step, so its temperature lr is 16x the paper's. Without that the policy stayed
+    near-uniform past 100K env steps on an H200 (docs/fidelity.md, presets).
     """
     base = paper_preset(env)
     sac = base["sac"]
     base.update(num_envs=FAST_ENVS, chunk=base["chunk"] * 4,  # a chunk is seconds here: checkpoint less often
-                sac=replace(sac, batch_size=sac.batch_size * FAST_ENVS, alpha_lr=sac.actor_lr * FAST_ENVS))
+                sac=replace(sac, batch_size=sac.batch_size * FAST_ENVS, alpha_lr=sac.temperature_lr * FAST_ENVS))
     return base
 
 
@@ -269,8 +280,8 @@ def quick_preset(env: str) -> dict[str, Any]:
     """
     base = dict(
         steps=100_000, num_envs=8, chunk=25_000, eval_skills=500,
-        sac=SACConfig(hidden=(64, 64), utd=2, policy_delay=2, batch_size=128, learning_starts=2_000,
-                      critic_lr=1e-3, actor_lr=3e-4, init_log_alpha=-4.6),
+        sac=reference_temperature(SACConfig(hidden=(64, 64), utd=2, policy_delay=2, batch_size=128,
+                                            learning_starts=2_000, critic_lr=1e-3, actor_lr=3e-4, init_log_alpha=-4.6)),
         skill=SkillConfig(phi_hidden=(64, 64), phi_lr=1e-3),
         feedback=FeedbackConfig(hidden=(64, 64), queries=64, sessions=6, frequency=10_000, start=20_000,
                                 max_epochs=50),
@@ -309,7 +320,7 @@ def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick",
         values.update(cdp_preset(preset, {**values, "steps": overrides.get("steps") or values["steps"]}))
     nested: dict[str, dict[str, Any]] = {}
     for k, v in overrides.items():
-        if v is None:
+        if v is None and "." not in k:  # an unset top-level flag (--steps ...); a nested None is a value
             continue
         if "." in k:
             group, name = k.split(".", 1)

@@ -5,9 +5,10 @@ from hasd_jax.config import make_config
 
 
 def _per_env_step(cfg):
-    """(gradient samples, temperature lr x actor steps) per env step."""
+    """(gradient samples, temperature lr x temperature steps) per env step."""
     s = cfg.sac
-    return s.utd * s.batch_size / cfg.num_envs, s.temperature_lr * (s.utd // s.policy_delay) / cfg.num_envs
+    temperature_steps = s.utd if s.compensate_delay else s.utd // s.policy_delay
+    return s.utd * s.batch_size / cfg.num_envs, s.temperature_lr * temperature_steps / cfg.num_envs
 
 
 @pytest.mark.parametrize("env", ["nav2d", "hazard_room_point", "push_room_ant"])
@@ -20,8 +21,14 @@ def test_fast_keeps_the_paper_schedules_per_env_step(env):
         (paper.feedback, paper.sac.learning_starts, paper.sac.hidden, paper.steps)
 
 
-def test_paper_uses_the_reference_temperature_lr():
-    assert make_config("nav2d", "hasd", "paper").sac.alpha_lr is None  # = actor_lr, as in the reference
+@pytest.mark.parametrize("env", ["nav2d", "hazard_room_point"])
+def test_paper_tunes_the_temperature_as_the_references(env):
+    """cleanRL and tqc_pytorch: the temperature's Adam at the critic's lr, one step per critic step; and
+    BPref's query pool of about 100K transitions."""
+    cfg = make_config(env, "hasd", "paper")
+    assert cfg.sac.temperature_lr == cfg.sac.critic_lr and cfg.sac.compensate_delay
+    assert _per_env_step(cfg)[1] == pytest.approx(cfg.sac.utd * cfg.sac.critic_lr)
+    assert cfg.feedback.query_window == 100_000
 
 
 def test_learning_curves_only_where_they_are_cheap():
