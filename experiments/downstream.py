@@ -274,6 +274,10 @@ def main(argv: list[str] | None = None, prog: str = "experiments.downstream") ->
             raise ConfigError(f"unknown method {bad[0] if bad else ''!r} in --methods")
         if a.seeds is not None and a.seeds < 1:
             raise ConfigError("--seeds must be >= 1")
+        if a.meta_seed is not None and a.meta_seed < 0:
+            raise ConfigError("--meta-seed must be >= 0")
+        if a.steps is not None and a.steps < 1 or a.skill_steps is not None and a.skill_steps < 1:
+            raise ConfigError("--steps and --skill-steps must be >= 1")
         given = _parse_given(a.skills)
         seeds = a.seeds or {"smoke": 1, "quick": 2, "paper": 9}[a.scale]
         results = a.results or os.path.join("results", a.name, a.scale)

@@ -111,7 +111,7 @@ def _rollout_xy(trainer, actor, z, key, random: bool) -> np.ndarray:
 
 
 def test_cdp_trains_through_the_switch_and_reaches_its_goals():
-    cfg = make_config("nav2d", "cdp", "quick", steps=6000, num_envs=8, chunk=2000, buffer_size=20_000,
+    cfg = make_config("nav2d", "cdp", "quick", steps=9000, num_envs=8, chunk=2000, buffer_size=20_000,
                       **{"sac.hidden": (32, 32), "feedback.hidden": (32, 32), "sac.batch_size": 64,
                          "sac.learning_starts": 800, "feedback.start": 400, "feedback.frequency": 300,
                          "feedback.sessions": 4, "feedback.queries": 16, "feedback.max_epochs": 10,

@@ -245,9 +245,10 @@ def test_experiment_smoke_end_to_end(tmp_path):
     assert nav2d.main(args3 + ["--unfinished-skills"]) == 0
     (row3,) = list(csv.DictReader(open(tmp_path / "results3" / "metrics.csv")))
     assert int(row3["skill_steps"]) == nav2d.SMOKE_STEPS
-    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--meta-seed", "-1"]) == 2
-    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", "lsd"]) == 2
-    assert nav2d.main(["nav2d_downstream", "--scale", "smoke", "--skills", f"lsd={tmp_path}/nothing"]) == 2
+    bad = ["nav2d_downstream", "--scale", "smoke", "--results", str(tmp_path / "bad"), "--runs", str(runs)]
+    for wrong in (["--meta-seed", "-1"], ["--steps", "0"], ["--skills", "lsd"], ["--skills", f"lsd={tmp_path}/nothing"]):
+        assert nav2d.main(bad + wrong) == 2
+    assert not (tmp_path / "bad").exists()  # bad input is refused before anything is written
 
 
 def test_hazard_contrast_known_answer():
