@@ -7,7 +7,7 @@ minute each to compile and seconds to time. Prints a table and writes JSON to `-
 physics is what training steps: the robot's own integrator and the room presets' line-search cap of
 8 (`hasd_jax.config.ROOM_LS_ITERATIONS`); `--ls-iterations 50` is MuJoCo's default.
 
-    python -m benchmarks.bench_rooms --out results/bench_rooms.json            # GPU: all robots, 1 and 256 envs
+    python -m benchmarks.bench_rooms --out /tmp/bench_rooms.json               # GPU: all robots, 1 and 256 envs
     python -m benchmarks.bench_rooms --quick --out /tmp/bench_rooms.json       # CPU smoke: Point and Car, 1 and 16 envs
     python -m benchmarks.bench_rooms --robots racecar ant --integrator euler --out /tmp/euler.json   # RK4's cost
     python -m benchmarks.bench_rooms --robots car doggo --ls-iterations 50 --out /tmp/mujoco_default.json   # the cap's saving

@@ -52,8 +52,8 @@ def trained(rd: RunDir, cfg: TrainConfig) -> bool:
 
 
 def resumable(rd: RunDir, cfg: TrainConfig) -> bool:
-    """A group cut before its end (a GPU call's time limit) with this exact config and a checkpoint:
-    the next call of the same experiment continues it instead of starting over."""
+    """A group cut before its end (a job's time limit) with this exact config and a checkpoint:
+    the next run of the same experiment continues it instead of starting over."""
     return rd.has_checkpoints() and rd.holds(cfg)
 
 

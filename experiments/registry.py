@@ -1,5 +1,7 @@
 """Every experiment of the paper by name: the function that runs its command line, its scales and
-the files it writes under results/<name>/<scale>[_<k>k]/ (beside command.txt, the exact command).
+the files it writes under results/<name>/<scale>[_<k>k]/ (beside command.txt, the exact command);
+and the two that read the committed results instead of training: `report` (docs/results.md, what
+`make report` runs) and `paper_claims` (the paper's claims against them).
 
     python -m experiments NAME --scale smoke|quick|fast|paper [its flags]     (make experiment NAME=...)
     python -m experiments --list
@@ -10,7 +12,7 @@ import dataclasses
 import sys
 from typing import Callable
 
-from experiments import downstream, nav2d, nav2d_collapse, random_start_reward, rooms
+from experiments import downstream, nav2d, nav2d_collapse, paper_claims, random_start_reward, report, rooms
 from experiments.common import SCALES
 
 
@@ -18,8 +20,8 @@ from experiments.common import SCALES
 class Experiment:
     name: str
     main: Callable[..., int]  # main(argv, prog): its command line, argv starting with the name
-    scales: tuple[str, ...]
-    outputs: tuple[str, ...]  # files under its results folder, command.txt aside
+    scales: tuple[str, ...]  # none: it reads the committed results and trains nothing
+    outputs: tuple[str, ...]  # files under its results folder, command.txt aside (report: the file it writes)
     summary: str
 
 
@@ -49,12 +51,16 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                "Hazard-Room per robot: LSD, HaSD, alpha-HaSD and SMERL+PbRL on the Pareto front"),
     Experiment("push_room_box_coverage", rooms.main, SCALES, ("metrics.csv", "box_coverage.csv", "figure.png"),
                "Push-Room per robot: the box coverage of LSD's and HaSD's skills"),
+    Experiment("report", report.main, (), ("docs/results.md",),
+               "docs/results.md from the committed results/*/*/ (make report; --check, --manifest FOLDER)"),
+    Experiment("paper_claims", paper_claims.main, (), (), "the paper's claims against the committed results, as a table"),
 )}
 
 
 def listing() -> str:
     width = max(map(len, EXPERIMENTS))
-    return "\n".join(f"{e.name:<{width}}  {'|'.join(e.scales):<28}  {e.summary}" for e in EXPERIMENTS.values())
+    return "\n".join(f"{e.name:<{width}}  {'|'.join(e.scales) or '(reads results/)':<28}  {e.summary}"
+                     for e in EXPERIMENTS.values())
 
 
 def main(argv: list[str] | None = None, prog: str = "experiments") -> int:

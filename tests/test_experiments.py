@@ -141,7 +141,7 @@ def test_bad_options_are_rejected(argv, capsys):
 
 
 def test_a_cut_group_is_resumed_not_retrained(tmp_path, capsys):
-    """A GPU call's time limit cuts an experiment mid-group: the same experiment, run again, continues
+    """A job's time limit cuts an experiment mid-group: the same experiment, run again, continues
     that group from its checkpoint (same config) and ends with one metrics line per logged step."""
     from test_sharding import TINY as tiny
 
@@ -170,7 +170,7 @@ def test_the_registry_names_every_experiment(capsys):
     from experiments import registry, rooms
 
     assert set(registry.EXPERIMENTS) == set(nav2d.EXPERIMENTS) | set(rooms.EXPERIMENTS) | {
-        "nav2d_downstream", "nav2d_random_start_reward", "nav2d_collapse"}
+        "nav2d_downstream", "nav2d_random_start_reward", "nav2d_collapse", "report", "paper_claims"}
     assert registry.main(["nav2d_everything"]) == 2
     assert "unknown experiment 'nav2d_everything'" in capsys.readouterr().err
     assert registry.main(["--list"]) == 0 and "nav2d_collapse" in capsys.readouterr().out

@@ -1,4 +1,4 @@
-"""The step profiler's reading of traces and HLO (experiments/profile_step.py)."""
+"""The step profiler's reading of traces and HLO (benchmarks/profile_step.py)."""
 from __future__ import annotations
 
 import jax

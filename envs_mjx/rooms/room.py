@@ -29,7 +29,7 @@ Physics: each env step runs `substeps` MJX steps of the robot's own timestep; th
 Safety-Gymnasium's (10 steps of 0.002 s Point, 0.004 s Car/Racecar, 0.01 s Doggo/Ant). `timestep`
 overrides the physics dt (fewer, longer steps are much faster in MJX; check them against native
 MuJoCo before use), and `integrator` the integrator (Racecar and Ant use RK4, four forward passes
-per physics step; experiments/rooms_solver.py measures what Euler costs in fidelity). MJX collision
+per physics step; benchmarks/rooms_solver.py measures what Euler costs in fidelity). MJX collision
 changes per robot are documented in each robots/*.xml.
 """
 from __future__ import annotations
@@ -354,7 +354,7 @@ class Room(Env):
 
         Why not one loop body that also carries the last forward state (compiles 40 % faster on
         CPU): on an H100, Hazard-Room Point at 1 env, it was 1.74x MJX's plain step where this form
-        was 2.66x (two calls, `experiments.bench_room_physics`; `--one-loop` times both at once).
+        was 2.66x (two calls, `benchmarks.bench_room_physics`; `--one-loop` times both at once).
         """
         data = data.replace(ctrl=ctrl)
         n = self.substeps - 1
@@ -406,7 +406,7 @@ class Room(Env):
 
     def advance(self, state: State, data: mjx.Data) -> State:
         """The State after `state` whose physics ended in `data` (step = physics + this; a study of
-        the physics itself, experiments/rooms_solver.py, steps the physics its own way)."""
+        the physics itself, benchmarks/rooms_solver.py, steps the physics its own way)."""
         info = state.info
         f = self.features(data)
         new_info = {
