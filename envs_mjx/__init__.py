@@ -5,8 +5,27 @@ so no env registers itself and every name is visible here. `make(name, **kwargs)
 """
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
+import sys
 from typing import Any, Callable
+
+
+def _import_mjx_quietly() -> None:
+    """Import mujoco.mjx (brax imports it too) without the two lines it prints where the optional Warp
+    backend is absent ("Failed to import warp", "Failed to import mujoco_warp"): the rooms run MJX's JAX
+    backend, which needs neither. Anything else it prints still goes to stdout."""
+    if "mujoco.mjx" in sys.modules:
+        return
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        import mujoco.mjx  # noqa: F401
+    sys.stdout.writelines(line for line in out.getvalue().splitlines(keepends=True)
+                          if not line.startswith(("Failed to import warp", "Failed to import mujoco_warp")))
+
+
+_import_mjx_quietly()
 
 from envs_mjx.core import Env, RoomSpec, SkillEnv, State, StraightRays, UnknownEnvError
 from envs_mjx.nav2d import Nav2D
