@@ -1,4 +1,5 @@
-# hasd-jax: every entry point. `make train` and `make test` install what they need first.
+# hasd-jax: every entry point. `make train` and `make test` install what they need first (once: a stamp in
+# .venv/ is remade only when pyproject.toml changes).
 PY      ?= python3
 VENV    ?= .venv
 CUDA_VENV ?= .venv-cuda
@@ -24,24 +25,40 @@ EPOCHS  ?=
 ROBOTS  ?=
 METHODS ?=
 STORED  ?=
+LOGGER  ?=
+PICK    ?=
+SKILLS  ?=
+STAMP    = $(VENV)/.installed
 comma := ,
 
 TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS) --out $(OUT) \
 	$(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(BUDGETS),--budgets $(BUDGETS)) $(if $(STEPS),--steps $(STEPS)) \
 	$(if $(NAME),--name $(NAME)) \
-	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES))
+	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES)) $(if $(LOGGER),--logger $(LOGGER))
 
-.PHONY: install install-test browser train eval test bench bench-sharding bench-rooms profile install-cuda-aot gpu-kernels experiment label reward-model clean
+.PHONY: install install-test install-tensorboard browser train eval alpha render tensorboard test bench bench-sharding bench-rooms profile install-cuda-aot gpu-kernels experiment label reward-model clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-install: $(BIN)/python  ## the package and its runtime dependencies into .venv
-	$(BIN)/pip install -q -e .
+install: $(STAMP)  ## the package and its runtime dependencies into .venv
 
-install-test: $(BIN)/python browser  ## + test dependencies
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e .
+	touch $@
+
+install-test: $(STAMP)-test browser  ## + test dependencies
+
+$(STAMP)-test: pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q -e ".[test]"
+	touch $(STAMP) $@
+
+install-tensorboard: $(STAMP)-tensorboard  ## + TensorBoard (the tensorboard extra)
+
+$(STAMP)-tensorboard: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e ".[tensorboard]"
+	touch $(STAMP) $@
 
 browser:  ## Debian's chromium for the labeling page's browser test (Playwright drives it; nothing is downloaded)
 	@command -v chromium >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
@@ -52,6 +69,19 @@ train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=
 eval: install  ## make eval RUN=runs/nav2d/hasd/<name>
 	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
 	$(BIN)/python -m hasd_jax eval --run $(RUN)
+
+alpha: install  ## make alpha RUN=runs/nav2d/ahasd/<name> [ALPHAS=0,0.05,...,1 PICK="max coverage s.t. hazard_rate <= 0.01"|knee]
+	@test -n "$(RUN)" || (echo "error: give RUN=<alpha-HaSD run directory>" >&2; exit 2)
+	$(BIN)/python -m hasd_jax alpha --run $(RUN) $(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(PICK),--pick "$(PICK)")
+
+render: install  ## make render RUN=runs/<room env>/<method>/<name> [SKILLS=4]: MuJoCo frames per skill -> <run>/plots/frames.png
+	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
+	$(BIN)/python -m hasd_jax render --run $(RUN) $(if $(SKILLS),--skills $(SKILLS))
+
+tensorboard: install-tensorboard  ## make tensorboard RUN=runs/nav2d/hasd/<name> [PORT=6006]: TensorBoard on localhost over the group's tb/ folders
+	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
+	@test -d "$(RUN)" || (echo "error: no run directory at $(RUN)" >&2; exit 2)
+	$(BIN)/tensorboard --logdir $(RUN) --host localhost $(if $(PORT),--port $(PORT))
 
 test: install-test  ## CPU smoke and correctness tests
 	CI=$${CI:-1} $(BIN)/python -m pytest -q -n 2 --dist loadfile tests
