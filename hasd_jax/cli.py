@@ -6,10 +6,14 @@ exits with 3. Nothing is written before the config has been validated.
 from __future__ import annotations
 
 import ast
+import contextlib
 import dataclasses
+import io
 import json
 import os
+import re
 import sys
+import typing
 from typing import Optional
 
 import tyro
@@ -38,6 +42,7 @@ class Train:
     overwrite: bool = False
     no_eval: bool = False
     no_progress: bool = False
+    logger: str = "jsonl"  # jsonl (metrics.jsonl only) or tensorboard (also <run>/tb/, with the evaluation's figures)
     set: tuple[str, ...] = ()  # extra overrides: sac.utd=4 feedback.queries=64 ...
     devices: Optional[int] = None  # shard the runs over devices: -1 = all (every host), n = first n; unset = one
     coordinator: Optional[str] = None  # multi-host: host:port of process 0 (or JAX_COORDINATOR_ADDRESS)
@@ -56,13 +61,17 @@ class Eval:
 
 
 def parse_numbers(text: str | None, what: str, kind: type = float) -> tuple | None:
-    """'0,0.2' -> (0.0, 0.2); None or '' -> None; `kind=int` for integers."""
-    if text is None or text == "":
+    """'0,0.2' (or '0, 0.2', '0 0.2') -> (0.0, 0.2); None or '' -> None; `kind=int` for integers.
+    An empty item ('0.1,,0.2', '0.1,') is an error, like any other that is not a number."""
+    if text is None or str(text).strip() == "":
         return None
+    noun = "integers" if kind is int else "numbers"
+    items = re.split(r"\s*,\s*|\s+", str(text).strip())
+    if "" in items:
+        raise ConfigError(f"{what} must be comma-separated {noun}, got {text!r} (an empty item)")
     try:
-        return tuple(kind(x) for x in str(text).replace(" ", ",").split(",") if x != "")
+        return tuple(kind(x) for x in items)
     except ValueError:
-        noun = "integers" if kind is int else "numbers"
         raise ConfigError(f"{what} must be comma-separated {noun}, got {text!r}") from None
 
 
@@ -102,14 +111,16 @@ def _print_results(results: dict) -> None:
 
 
 def cmd_train(a: Train) -> int:
-    from hasd_jax import evaluate, runner, sharding
+    from hasd_jax import evaluate, runner, sharding, tblog
     from hasd_jax.rundir import RunDir
 
+    tblog.check_logger(a.logger)
     sharding.maybe_initialize_distributed(a.coordinator, a.num_processes, a.process_id)
     sharding.resolve_devices(a.devices)  # a bad count fails before anything is written
     if a.resume:
         rd = RunDir(a.resume)
         cfg, _ = rd.load()
+        print(f"run directory: {rd}", flush=True)
     else:
         overrides = parse_overrides(a.set)
         for key in ("seeds", "seed", "steps", "num_envs", "alphas", "budgets"):  # these have their own flags
@@ -128,12 +139,22 @@ def cmd_train(a: Train) -> int:
     teacher, human = _teachers(cfg, rd)
     try:
         trainer, states = runner.train_group(rd, cfg, resume=bool(a.resume), progress=not a.no_progress,
-                                             devices=a.devices, teacher=teacher, human=human)
+                                             devices=a.devices, teacher=teacher, human=human, logger=a.logger)
     finally:
         if human is not None:
             human.close()
+    table = rd.load()[1] if sharding.is_writer() else []
     if not a.no_eval:
         _print_results(evaluate.evaluate_group(rd, trainer, states))
+        if a.logger == "tensorboard" and table:
+            writers = tblog.Writers([rd.run(r["name"]) for r in table])
+            for i in range(len(table)):
+                writers.figures(i, trainer.total_steps * cfg.num_envs)
+            writers.close()
+    for r in table:
+        run = rd.run(r["name"])
+        print(f"run {r['name']}: {run.root}  plots: {run.plots}" + (f"  tensorboard: {run.tensorboard}"
+                                                                      if a.logger == "tensorboard" else ""))
     print(f"done: {rd}")
     return 0
 
@@ -151,11 +172,67 @@ def cmd_eval(a: Eval) -> int:
     return 0
 
 
+COMMANDS = {"train": (Train, cmd_train), "eval": (Eval, cmd_eval)}
+
+
+def check_integer_flags(argv: list[str]) -> None:
+    """A ConfigError for a flag of the command that takes an integer given something else (tyro's
+    own message for it is a box of many lines)."""
+    if not argv or argv[0] not in COMMANDS:
+        return
+    hints = typing.get_type_hints(COMMANDS[argv[0]][0])
+    flags = {f"--{name.replace('_', '-')}" for name, t in hints.items() if t in (int, Optional[int])}
+    flags |= {f.replace("-", "_").replace("__", "--", 1) for f in flags}
+    for i, arg in enumerate(argv[1:], 1):
+        flag, eq, value = arg.partition("=")
+        if flag not in flags:
+            continue
+        if not eq:
+            if i + 1 >= len(argv):
+                continue
+            value = argv[i + 1]
+        try:
+            int(value)
+        except ValueError:
+            raise ConfigError(f"{flag} must be an integer, got {value!r}") from None
+
+
+def _usage_message(text: str) -> str:
+    """The first paragraph inside tyro's error box, on one line."""
+    lines = [line.strip(" \u2502\u2500") for line in text.splitlines()
+             if not line.lstrip().startswith(("\u256d", "\u2570"))]  # the box's top and bottom edges
+    para = []
+    for line in lines:
+        if not line and para:
+            break
+        if line:
+            para.append(line)
+    return " ".join(" ".join(para).split()) or "bad command line (see --help)"
+
+
+def _parse(argv: list[str]):
+    """tyro's parse, with its error box preceded by one `error: ...` line (exit code 2)."""
+    check_integer_flags(argv)
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            return tyro.extras.subcommand_cli_from_dict({k: c for k, (c, _) in COMMANDS.items()}, args=argv)
+    except SystemExit as e:
+        text = err.getvalue()
+        if e.code not in (0, None):
+            print(f"error: {_usage_message(text)}", file=sys.stderr)
+        sys.stderr.write(text)
+        raise
+    finally:
+        if not sys.exc_info()[0]:
+            sys.stderr.write(err.getvalue())
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
-        cmd = tyro.extras.subcommand_cli_from_dict({"train": Train, "eval": Eval}, args=argv)
-        handler = {Train: cmd_train, Eval: cmd_eval}[type(cmd)]
+        cmd = _parse(argv)
+        handler = {c: h for c, h in COMMANDS.values()}[type(cmd)]
         return handler(cmd)
     except (ConfigError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)

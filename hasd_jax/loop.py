@@ -133,8 +133,10 @@ class MetricsLog(Hook):
     curve: Callable[[Any], list[dict] | None] | None = None
     train_s: float = 0.0  # training seconds before this call (a resumed run's)
     sps: float = dataclasses.field(default=0.0, init=False)
+    records: list[dict] = dataclasses.field(default_factory=list, init=False)  # the last chunk's lines, per run
 
     def after(self, chunk: Chunk) -> None:
+        self.records = []
         self.sps = chunk.length * self.trainer.cfg.num_envs / chunk.seconds
         self.train_s += chunk.seconds
         curves = self.curve(chunk.states) if self.curve is not None else None  # collective where sharded
@@ -152,6 +154,24 @@ class MetricsLog(Hook):
                 rec["reward_accuracy"] = float(reward.accuracy[i])
                 rec["reward_labels"] = int(reward.data.valid[i].sum())
             run.append_metrics(rec)
+            self.records.append(rec)
+
+
+@dataclasses.dataclass
+class TensorBoardLog(Hook):
+    """--logger tensorboard: after the metrics log, the same lines as scalars in each run's TensorBoard
+    writer (`writers`: a `hasd_jax.tblog.Writers` over the runs this process writes)."""
+
+    log: MetricsLog
+    writers: Any
+
+    def after(self, chunk: Chunk) -> None:
+        for i, rec in enumerate(self.log.records):
+            self.writers.scalars(i, rec)
+        self.writers.flush()
+
+    def close(self) -> None:
+        self.writers.close()
 
 
 def _reward_view(reward: Any) -> Any:
@@ -179,26 +199,37 @@ class Checkpointer(Hook):
 
 @dataclasses.dataclass
 class ProgressBar(Hook):
-    """A tqdm bar of env steps, with the last chunk's env-steps/s."""
+    """A tqdm bar of env steps, with the last chunk's env-steps/s. It moves after every chunk and,
+    given to the trainer as its `on_episode` (`Trainer.with_progress`), after every episode inside a
+    chunk too (a host callback that reads the scan step only, so the run's numbers are the same)."""
 
     trainer: Trainer
-    step: int  # scan steps done before this call
     runs: int
     bar: Any = dataclasses.field(default=None, init=False)
 
-    def __post_init__(self) -> None:
-        from tqdm import tqdm
+    def before(self, step: int, states: Any) -> Any:
+        if self.bar is None:
+            from tqdm import tqdm
 
-        cfg = self.trainer.cfg
-        self.bar = tqdm(total=self.trainer.total_steps * cfg.num_envs, initial=self.step * cfg.num_envs, unit="step",
-                        dynamic_ncols=True, desc=f"{cfg.env}/{cfg.method} x{self.runs}")
+            cfg = self.trainer.cfg
+            self.bar = tqdm(total=self.trainer.total_steps * cfg.num_envs, initial=step * cfg.num_envs, unit="step",
+                            dynamic_ncols=True, desc=f"{cfg.env}/{cfg.method} x{self.runs}")
+        return states
+
+    def tick(self, step: Any) -> None:
+        """The scan step reached inside a chunk (from a device callback, once per episode; under a mesh
+        once per device, so it moves the bar to `step` rather than by an amount)."""
+        done = min(int(step), self.trainer.total_steps) * self.trainer.cfg.num_envs
+        if self.bar is not None and done > self.bar.n:
+            self.bar.update(done - self.bar.n)
 
     def after(self, chunk: Chunk) -> None:
-        self.bar.update(chunk.length * self.trainer.cfg.num_envs)
+        self.tick(chunk.step)
         self.bar.set_postfix(sps=f"{chunk.length * self.trainer.cfg.num_envs / chunk.seconds:,.0f}")
 
     def close(self) -> None:
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 HumanTeacher = Callable[[Trainer, Any, int], Any]  # (trainer, states, scan step) -> states with the labels

@@ -9,7 +9,9 @@
       <run>/config.json                      this run's config (its seed, alpha and budget)
       <run>/metrics.jsonl                    one line per chunk
       <run>/eval/rollouts.npz, metrics.json  (eval_sampled/ for sampled actions)
-      <run>/plots/skills.png, curves.png, probe.png
+      <run>/plots/skills.png, curves.png, probe.png, frames.png
+      <run>/tb/                              --logger tensorboard: the run's TensorBoard event files
+      alpha/front.csv, front.png, pick_skills.png   alpha-HaSD: the policy over an alpha grid (`hasd_jax alpha`)
       <run>/labeling/                        a person's labels of the run's rollouts (hasd_jax.labeling)
 
 No other module spells one of these names: they ask a `RunDir` (a group) or a `RunPaths` (a run).
@@ -33,6 +35,8 @@ EVAL, EVAL_SAMPLED = "eval", "eval_sampled"
 ROLLOUTS = "rollouts.npz"
 EVAL_METRICS = "metrics.json"
 PLOTS = "plots"
+TENSORBOARD = "tb"
+ALPHA, ALPHA_FRONT, ALPHA_PICK_SKILLS = "alpha", "front", "pick_skills.png"
 CHECKPOINTS = "checkpoints"
 SHARDING = "sharding.json"
 LABELING, LABELING_LIVE = "labeling", "labeling_live"
@@ -84,8 +88,17 @@ class RunPaths:
         return os.path.join(self.eval_dir(sampled), EVAL_METRICS)
 
     def plot(self, name: str) -> str:
-        """plots/<name>.png: skills, skills_sampled, curves, probe."""
+        """plots/<name>.png: skills, skills_sampled, curves, probe, frames."""
         return os.path.join(self.root, PLOTS, f"{name}.png")
+
+    @property
+    def plots(self) -> str:
+        return os.path.join(self.root, PLOTS)
+
+    @property
+    def tensorboard(self) -> str:
+        """tb/: the run's TensorBoard event files (`--logger tensorboard`)."""
+        return os.path.join(self.root, TENSORBOARD)
 
     @property
     def labeling(self) -> str:
@@ -192,6 +205,23 @@ class RunDir:
     @property
     def experiment_done(self) -> str:
         return os.path.join(self.root, EXPERIMENT_DONE)
+
+    @property
+    def alpha_dir(self) -> str:
+        """alpha/: an alpha-HaSD policy evaluated over an alpha grid (`python -m hasd_jax alpha`)."""
+        return os.path.join(self.root, ALPHA)
+
+    @property
+    def alpha_front_csv(self) -> str:
+        return os.path.join(self.alpha_dir, ALPHA_FRONT + ".csv")
+
+    @property
+    def alpha_front_png(self) -> str:
+        return os.path.join(self.alpha_dir, ALPHA_FRONT + ".png")
+
+    @property
+    def alpha_pick_skills(self) -> str:
+        return os.path.join(self.alpha_dir, ALPHA_PICK_SKILLS)
 
     def exists(self) -> bool:
         return os.path.isfile(self.config)

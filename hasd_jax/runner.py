@@ -15,7 +15,7 @@ from typing import Any
 
 import jax
 
-from hasd_jax import checkpoint, evaluate, loop, sharding
+from hasd_jax import checkpoint, evaluate, loop, sharding, tblog
 from hasd_jax.config import TrainConfig
 from hasd_jax.errors import ConfigError, RunFailed
 from hasd_jax.rundir import RunDir, new_name, run_name
@@ -93,7 +93,7 @@ def restore_group(group: RunDir | str, teacher: Teacher | None = None
 
 def train_group(group: RunDir | str, cfg: TrainConfig | None = None, resume: bool = False, progress: bool = True,
                 stop_after_chunks: int | None = None, devices: int | None = None, teacher: Teacher | None = None,
-                human: loop.HumanTeacher | None = None) -> tuple[Trainer, Any]:
+                human: loop.HumanTeacher | None = None, logger: str = "jsonl") -> tuple[Trainer, Any]:
     """Train (or continue) every run of a group directory, chunk by chunk; returns the trainer and
     the final states.
 
@@ -103,17 +103,25 @@ def train_group(group: RunDir | str, cfg: TrainConfig | None = None, resume: boo
 
     `devices` (None/0: one device; -1: all; n: the first n) shards the run axis over a device mesh;
     a resumed group defaults to the device count it was trained with (hasd_jax/sharding.py).
+
+    `logger` "tensorboard" also writes each chunk's metrics.jsonl line to the run's TensorBoard
+    event files (hasd_jax/tblog.py); metrics.jsonl is written either way. `progress` draws a bar
+    that moves after every episode (`Trainer.with_progress`).
     """
     rd = RunDir.of(group)
     cfg, table = (cfg, _table(cfg)) if cfg is not None else rd.load()
+    tblog.check_logger(logger)
+    writer = sharding.is_writer()
     trainer = make_trainer(cfg, teacher)
+    bar = loop.ProgressBar(trainer, len(table)) if progress and writer else None
+    if bar is not None:
+        trainer = trainer.with_progress(bar.tick)
     init, chunk, inputs, shards = _programs(rd, trainer, len(table), devices, resume)
     if trainer.human and human is None:
         raise ConfigError("TEACHER=human needs a person on the labeling page: train through the CLI "
                           "(python -m hasd_jax train), which serves it")
     if shards is not None and trainer.human and (shards.padded != shards.runs or jax.process_count() > 1):
         raise ConfigError("TEACHER=human with --devices needs one process and a run count divisible by the devices")
-    writer = sharding.is_writer()
     runs = [rd.run(r["name"]) for r in table] if writer else []
     step, states, train_s = 0, None, 0.0
     if resume:
@@ -133,10 +141,12 @@ def train_group(group: RunDir | str, cfg: TrainConfig | None = None, resume: boo
     log = loop.MetricsLog(trainer, runs, evaluate.learning_curve(trainer, table) if cfg.curve_skills else None,
                           train_s)
     hooks: list[loop.Hook] = [loop.HumanSessions(trainer, human)] if trainer.human else []
-    hooks += [loop.NanGuard(trainer, runs, rd.checkpoints), log,
-              loop.Checkpointer(trainer, rd.checkpoints, cfg.checkpoint_every)]
-    if progress and writer:
-        hooks.append(loop.ProgressBar(trainer, step, len(table)))
+    hooks += [loop.NanGuard(trainer, runs, rd.checkpoints), log]
+    if logger == "tensorboard":
+        hooks.append(loop.TensorBoardLog(log, tblog.Writers(runs)))
+    hooks.append(loop.Checkpointer(trainer, rd.checkpoints, cfg.checkpoint_every))
+    if bar is not None:
+        hooks.append(bar)
     states, _ = loop.run_chunks(trainer, chunk, states, step, hooks, stop_after_chunks)
     return trainer, states
 

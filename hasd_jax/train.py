@@ -106,6 +106,13 @@ class Trainer:
     uses_disc: bool  # DIAYN's discriminator is trained
     gt_teacher: Teacher  # the env's ground-truth reward (SMERL's complete information, diagnostics)
     extra_m: Any = None  # static modules of the method's extra state (CDP: its VQ-VAE and switch step)
+    on_episode: Callable[[Any], None] | None = None  # host callback of the scan step after each episode (a progress bar)
+
+    def with_progress(self, on_episode: Callable[[Any], None] | None) -> "Trainer":
+        """This trainer with `on_episode` called (on the host, from inside the chunk's scan) with the
+        scan step reached after every episode of a whole-episode chunk; it reads that step only, so
+        the states and metrics are the same as without it."""
+        return dataclasses.replace(self, on_episode=on_episode)
 
     # -------------------------------------------------------------------------------------
     def policy_obs(self, obs: jax.Array, z: jax.Array, alpha: jax.Array) -> jax.Array:
@@ -370,6 +377,8 @@ class Trainer:
                 states, step = carry
                 states, m = jax.lax.cond(step >= self.update_start, partial(self._episode, updates=True),
                                          partial(self._episode, updates=False), states, step)
+                if self.on_episode is not None:
+                    jax.debug.callback(self.on_episode, step + T)
                 return (states, step + T), m
 
             (states, _), metrics = jax.lax.scan(episode, (states, step0), None, length=length // T)

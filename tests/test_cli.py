@@ -10,6 +10,9 @@ CASES = [
     (["train", "--method", "ppo"], "unknown method"),
     (["train", "--alphas", "-0.5"], "alpha must be >= 0"),
     (["train", "--alphas", "a,b"], "comma-separated numbers"),
+    (["train", "--alphas", "0.1,,0.2"], "an empty item"),
+    (["train", "--steps", "abc"], "--steps must be an integer, got 'abc'"),
+    (["train", "--logger", "wandb"], "unknown logger"),
     (["train", "--preset", "huge"], "unknown preset"),
     (["train", "--budgets", "0,40"], "budgets must be positive integers, got 0"),
     (["train", "--budgets", "40,1e2"], "budgets must be comma-separated integers"),
@@ -39,10 +42,11 @@ def test_bad_input_one_line_exit_2(tmp_path, args, message):
     assert not out.exists()
 
 
-def test_non_numeric_steps_is_a_usage_error(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "hasd_jax", "train", "--steps", "many", "--out", str(tmp_path / "r")],
+def test_a_usage_error_starts_with_one_error_line(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "hasd_jax", "train", "--envv", "x", "--out", str(tmp_path / "r")],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.splitlines()[0] == "error: Unrecognized options: --envv, x"  # tyro's box follows
     assert not (tmp_path / "r").exists()
 
 
