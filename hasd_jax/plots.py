@@ -1,4 +1,5 @@
-"""Figures: skill trajectories over the room (coloured by the direction of z), training curves."""
+"""Figures: skill trajectories over the room (coloured by the direction of z, with a colour wheel), in the
+room's own coordinates; training curves; an alpha-HaSD policy's front over alpha."""
 from __future__ import annotations
 
 import os
@@ -13,46 +14,89 @@ import numpy as np  # noqa: E402
 from envs_mjx.core import RoomSpec  # noqa: E402
 
 
-def draw_room(ax, room: RoomSpec) -> None:
-    """Room outline and hazards, equal aspect, no ticks."""
+def draw_room(ax, room: RoomSpec, units: bool = True) -> None:
+    """The room in its own coordinates: its wall line (a circle or a square), hazards, equal aspect,
+    out to the plotting extent (agents can leave a room whose walls do not restrain); `units` labels
+    the axes in room units (without: no ticks, as the labeling page's small pictures have)."""
     if room.shape == "circle":
-        ax.add_patch(plt.Circle((0, 0), room.size, fill=False, color="k", lw=1.2))
+        ax.add_patch(plt.Circle((0, 0), room.size, fill=False, color="k", lw=1.6))
     else:
         s = room.size
-        ax.add_patch(plt.Rectangle((-s, -s), 2 * s, 2 * s, fill=False, color="k", lw=1.2))
+        ax.add_patch(plt.Rectangle((-s, -s), 2 * s, 2 * s, fill=False, color="0.25", lw=2.0, ls="-", zorder=0.5))
     for c in room.hazards:
         ax.add_patch(plt.Circle(c, room.hazard_radius, color="tab:red", alpha=0.35, lw=0))
     ext = (room.extent or room.size) * 1.05
     ax.set_xlim(-ext, ext)
     ax.set_ylim(-ext, ext)
     ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
+    if not units:
+        ax.set_xticks([])
+        ax.set_yticks([])
+        return
+    ax.tick_params(labelsize=7)
+    ax.set_xlabel("x", fontsize=8, labelpad=1)
+    ax.set_ylabel("y", fontsize=8, labelpad=1)
+
+
+def skill_hue(z: np.ndarray) -> np.ndarray:
+    """The hue of each skill: the angle of z's first two dims, 0..1 from -pi (as the LSD / HaSD papers
+    colour skills); skills of a one-dim z spread evenly."""
+    if z.shape[-1] >= 2:
+        return (np.arctan2(z[:, 1], z[:, 0]) + np.pi) / (2 * np.pi)
+    return np.linspace(0, 1, len(z))
 
 
 def draw_skills(ax, xy: np.ndarray, z: np.ndarray, max_lines: int = 2000, lw: float = 0.5) -> None:
-    """Trajectories (n, T+1, 2), hue = angle of z (as the LSD / HaSD papers colour skills)."""
+    """Trajectories (n, T+1, 2), hue = angle of z (`skill_hue`)."""
     n = min(len(xy), max_lines)
-    hue = (np.arctan2(z[:n, 1], z[:n, 0]) + np.pi) / (2 * np.pi) if z.shape[-1] >= 2 else np.linspace(0, 1, n)
+    hue = skill_hue(z[:n])
     cmap = plt.get_cmap("hsv")
     for i in range(n):
         ax.plot(xy[i, :, 0], xy[i, :, 1], color=cmap(hue[i]), lw=lw, alpha=0.7)
 
 
+def draw_colour_wheel(ax) -> None:
+    """A small wheel in the panel's corner: the colour of each angle of z."""
+    wheel = ax.inset_axes([0.74, 0.74, 0.24, 0.24], projection="polar")
+    theta = np.linspace(0, 2 * np.pi, 73)
+    r = np.array([0.45, 1.0])
+    t, rr = np.meshgrid(theta, r)
+    wheel.pcolormesh(t, rr, ((t[:-1, :-1] + np.pi) % (2 * np.pi)) / (2 * np.pi), cmap="hsv", vmin=0, vmax=1,
+                     shading="flat")
+    wheel.set_ylim(0, 1)
+    wheel.set_yticks([])
+    wheel.set_xticks(np.arange(4) * np.pi / 2, ["0", "", "\u03c0", ""], fontsize=5)
+    wheel.tick_params(pad=-3)
+    wheel.set_title("angle of z", fontsize=5, pad=1)
+    wheel.spines["polar"].set_visible(False)
+
+
+def draw_box_start(ax, box_xy: np.ndarray) -> None:
+    """Push-Room: where the box starts (the first point of its paths)."""
+    start = np.asarray(box_xy)[:, 0].reshape(-1, 2)
+    ax.plot(start[:1, 0], start[:1, 1], "s", ms=7, mfc="none", mec="k", mew=1.4, label="box start", zorder=5)
+
+
 def skills_figure(path: str, panels: Sequence[tuple[str, np.ndarray, np.ndarray]], room: RoomSpec,
                   box_panels: Sequence[np.ndarray] | None = None) -> None:
-    """One panel per (title, xy, z); Push-Room adds a second row with the box paths."""
+    """One panel per (title, xy, z) in the room's coordinates; Push-Room marks the box's start and adds
+    a second row with the box's paths."""
     cols = len(panels)
     rows = 2 if box_panels is not None else 1
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
     for j, (title, xy, z) in enumerate(panels):
         draw_room(axes[0, j], room)
         draw_skills(axes[0, j], xy, z)
         axes[0, j].set_title(title, fontsize=10)
+        if z.shape[-1] >= 2:
+            draw_colour_wheel(axes[0, j])
         if box_panels is not None:
+            draw_box_start(axes[0, j], box_panels[j])
             draw_room(axes[1, j], room)
             draw_skills(axes[1, j], box_panels[j], z)
-            axes[1, j].set_title(title + " (box)", fontsize=10)
+            draw_box_start(axes[1, j], box_panels[j])
+            axes[1, j].set_title(title + " (box path)", fontsize=10)
+            axes[1, j].legend(loc="lower left", fontsize=7, frameon=False)
     fig.tight_layout()
     _save(fig, path)
 
@@ -78,12 +122,53 @@ def curves_figure(path: str, logs: Sequence[dict], keys: Sequence[str] = ("episo
     keys = [k for k in keys if any(k in l for l in logs)]
     if not keys:
         return
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 2.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.4 * len(keys), 2.8), squeeze=False)
     steps = [l["step"] for l in logs]
     for ax, k in zip(axes[0], keys):
-        ax.plot(steps, [l.get(k, np.nan) for l in logs])
+        ax.plot(steps, [l.get(k, np.nan) for l in logs], "o-" if len(steps) <= 20 else "-", ms=3)
         ax.set_title(k, fontsize=10)
         ax.set_xlabel("env steps")
+        ax.set_ylabel(CURVE_LABELS.get(k, k), fontsize=8)
+        ax.tick_params(labelsize=7)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+CURVE_LABELS = {"episode_return": "ground-truth return / episode", "episode_cost": "hazard steps / episode",
+                "skill_reward": "skill reward / step", "temperature": "SAC temperature",
+                "curve_coverage": "coverage (bins)"}
+
+
+def alpha_front_figure(path: str, rows: Sequence[dict], front: Sequence[dict], pareto: np.ndarray,
+                       trained: Sequence[float], picked: float | None = None, title: str = "") -> None:
+    """The curve alpha traces in (coverage, alignment): each seed thin, the seeds' mean thick with its
+    alphas written beside it; trained alphas as squares, Pareto-optimal alphas of the mean ringed, the
+    picked one starred (`hasd_jax.alpha_front`)."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    for seed in sorted({r["seed"] for r in rows}):
+        mine = sorted((r for r in rows if r["seed"] == seed), key=lambda r: r["alpha"])
+        ax.plot([r["coverage"] for r in mine], [r["alignment"] for r in mine], "-", lw=0.8, alpha=0.45,
+                label=f"seed {seed:g}")
+    x = np.asarray([f["coverage"] for f in front])
+    y = np.asarray([f["alignment"] for f in front])
+    a = np.asarray([f["alpha"] for f in front])
+    ax.plot(x, y, "k-", lw=1.8, label="mean over seeds")
+    sc = ax.scatter(x, y, c=a, cmap="viridis", s=22, zorder=3)
+    is_trained = np.asarray([any(abs(v - t) < 1e-9 for t in trained) for v in a], bool)
+    ax.scatter(x[is_trained], y[is_trained], marker="s", s=70, facecolors="none", edgecolors="k", lw=1.2,
+               zorder=4, label="trained alpha")
+    ax.scatter(x[pareto], y[pareto], marker="o", s=140, facecolors="none", edgecolors="tab:orange", lw=1.6,
+               zorder=4, label="Pareto-optimal")
+    if picked is not None:
+        k = int(np.argmin(np.abs(a - picked)))
+        ax.scatter(x[k:k + 1], y[k:k + 1], marker="*", s=260, color="tab:red", zorder=5, label=f"picked {picked:g}")
+    for xi, yi, ai in zip(x, y, a):
+        ax.annotate(f"{ai:g}", (xi, yi), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    fig.colorbar(sc, ax=ax, label="alpha")
+    ax.set_xlabel("coverage (bins)")
+    ax.set_ylabel("alignment (ground-truth return)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     _save(fig, path)
 

@@ -28,7 +28,7 @@ def render_segment(path: str, seg_xy: np.ndarray, start_pos: np.ndarray, room: R
     fig = Figure(figsize=(size_in, size_in), dpi=dpi)
     FigureCanvasAgg(fig)
     ax = fig.add_axes((0.02, 0.02, 0.96, 0.96))
-    draw_room(ax, room)
+    draw_room(ax, room, units=False)
     ax.set_frame_on(False)
     c = COLOR.get(side, "tab:blue")
     ax.plot(seg_xy[:, 0], seg_xy[:, 1], color=c, lw=2.2, solid_capstyle="round")
