@@ -1,4 +1,4 @@
-"""`python -m hasd_jax {train,eval}`; the Makefile calls these.
+"""`python -m hasd_jax {train,eval,alpha,render}`; the Makefile calls these.
 
 Bad input ends with one line on stderr (`error: ...`) and exit code 2; a run stopped by the NaN guard
 exits with 3. Nothing is written before the config has been validated.
@@ -58,6 +58,27 @@ class Eval:
     alphas: Optional[str] = None  # alpha-HaSD: evaluate at these alphas instead of the training set
     devices: Optional[int] = None  # restore a sharded checkpoint onto these devices (default: as trained)
     sample_actions: bool = False  # roll out sampled actions -> eval_sampled/ (default: mean actions -> eval/)
+
+
+@dataclasses.dataclass
+class Alpha:
+    """Evaluate an alpha-HaSD group's policy over a grid of alphas from its last checkpoint, without
+    retraining: <group>/alpha/front.csv and front.png (and with --pick, the picked alpha's skills)."""
+
+    run: str
+    alphas: Optional[str] = None  # comma-separated; default 0, 0.05, ..., 1
+    pick: Optional[str] = None  # "knee" or "max coverage s.t. hazard_rate <= 0.01" (max|min METRIC [s.t. ...])
+
+
+@dataclasses.dataclass
+class Render:
+    """Render a strip of MuJoCo frames per skill of every run of a room group (CPU offscreen GL) ->
+    <run>/plots/frames.png."""
+
+    run: str
+    skills: int = 4
+    frames: int = 6  # frames per skill, evenly spaced over the episode
+    alpha: Optional[float] = None  # the alpha to roll out at (default: the run's own, or 0.2 for alpha-HaSD)
 
 
 def parse_numbers(text: str | None, what: str, kind: type = float) -> tuple | None:
@@ -172,7 +193,33 @@ def cmd_eval(a: Eval) -> int:
     return 0
 
 
-COMMANDS = {"train": (Train, cmd_train), "eval": (Eval, cmd_eval)}
+def cmd_alpha(a: Alpha) -> int:
+    from hasd_jax import alpha_front
+    from hasd_jax.labeling.learned import teacher_for
+    from hasd_jax.rundir import RunDir
+
+    rd = RunDir(a.run)
+    cfg, _ = rd.load()
+    alphas = parse_numbers(a.alphas, "alphas")
+    if a.pick:
+        alpha_front.parse_pick(a.pick)  # a bad rule fails before the checkpoint is read
+    alpha_front.alpha_group(rd, alphas, a.pick, teacher=teacher_for(cfg.feedback.teacher))
+    return 0
+
+
+def cmd_render(a: Render) -> int:
+    from hasd_jax import frames
+    from hasd_jax.rundir import RunDir
+
+    if a.skills < 1 or a.frames < 1:
+        raise ConfigError(f"--skills and --frames must be positive, got {a.skills} and {a.frames}")
+    for path in frames.render_group(RunDir(a.run), a.skills, a.frames, a.alpha):
+        print(f"frames: {path}")
+    return 0
+
+
+COMMANDS = {"train": (Train, cmd_train), "eval": (Eval, cmd_eval), "alpha": (Alpha, cmd_alpha),
+            "render": (Render, cmd_render)}
 
 
 def check_integer_flags(argv: list[str]) -> None:

@@ -173,6 +173,28 @@ def alpha_front_figure(path: str, rows: Sequence[dict], front: Sequence[dict], p
     _save(fig, path)
 
 
+def frames_figure(path: str, images: Sequence[Sequence[np.ndarray]], rows: Sequence[str], cols: Sequence[str],
+                  title: str = "", hues: np.ndarray | None = None) -> None:
+    """Rendered frames in a grid: one row per skill (labelled, in its skill colour), one column per step."""
+    n, m = len(images), len(images[0])
+    h, w = images[0][0].shape[:2]
+    fig, axes = plt.subplots(n, m, figsize=(1.9 * m * w / h, 1.9 * n + 0.5), squeeze=False)
+    cmap = plt.get_cmap("hsv")
+    for i in range(n):
+        for j in range(m):
+            ax = axes[i, j]
+            ax.imshow(images[i][j])
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == 0:
+                ax.set_title(cols[j], fontsize=8)
+            if j == 0:
+                ax.set_ylabel(rows[i], fontsize=7, color=cmap(hues[i]) if hues is not None else "k")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+
+
 def _save(fig, path: str) -> None:
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     tmp = path + ".tmp.png"
