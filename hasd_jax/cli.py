@@ -96,12 +96,20 @@ def parse_numbers(text: str | None, what: str, kind: type = float) -> tuple | No
         raise ConfigError(f"{what} must be comma-separated {noun}, got {text!r}") from None
 
 
+# `--set` values written as a shell user would: true/false/none in any case are Python's literals
+_WORDS = {"true": True, "false": False, "none": None}
+
+
 def parse_overrides(items: tuple[str, ...]) -> dict:
+    """`group.name=value` items as a dict: Python literals, true/false/none, else the string."""
     out = {}
     for item in items:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like group.name=value")
         k, v = item.split("=", 1)
+        if v.strip().lower() in _WORDS:
+            out[k] = _WORDS[v.strip().lower()]
+            continue
         try:
             out[k] = ast.literal_eval(v)
         except (ValueError, SyntaxError):

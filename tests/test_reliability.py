@@ -220,6 +220,8 @@ def test_cli_parsers_reject_garbage():
     assert parse_numbers("0, 0.5,1", "alphas") == (0.0, 0.5, 1.0)
     assert parse_overrides(("sac.hidden=(8,8)", "feedback.teacher=nav2d")) == {"sac.hidden": (8, 8),
                                                                                "feedback.teacher": "nav2d"}
+    assert parse_overrides(("sac.compensate_delay=false", "sac.temperature_lr=none", "x.y=True")) == {
+        "sac.compensate_delay": False, "sac.temperature_lr": None, "x.y": True}
 
 
 def test_set_of_a_flagged_field_is_one_error_line(tmp_path, capsys):
