@@ -220,7 +220,7 @@ class TrainConfig:
 # cap's steps is computed even after the search converges (a lax.cond turned select), so the cap, not
 # the need, sets the cost; on CPU 8 gives the same trajectories bit for bit as 50 on every robot and in
 # a box pushed in Push-Room, and 1.75-3.1x cheaper except for Point in Hazard-Room, which has no contacts
-# (README, "Room physics"). `--set ls_iterations=0` is MuJoCo's 50.
+# (docs/fidelity.md, environments). `--set ls_iterations=0` is MuJoCo's 50.
 ROOM_LS_ITERATIONS = 8
 
 

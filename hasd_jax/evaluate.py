@@ -54,7 +54,7 @@ def rollout_skills(trainer: Trainer, actor_params: Any, key: jax.Array, num: int
 # On CPU, skills roll out in vmapped batches of this many. jaxlib 0.10's CPU Cholesky (LAPACK potrf)
 # splits a large batch over the intra-op thread pool and waits for the pieces; MJX runs two of them
 # at once, and on a 2-thread pool both waiters hold the threads their pieces need. Doggo deadlocked
-# at 128 envs and ran at 96 on this project's 2-core machine (README, "Notes on fidelity").
+# at 128 envs and ran at 96 on this project's 2-core machine (docs/fidelity.md, platform notes).
 CPU_ROLLOUT_BATCH = 64
 
 
