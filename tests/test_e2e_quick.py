@@ -1,10 +1,11 @@
-"""End-to-end `quick` preset (`make train ALPHAS=0,0.2 SEEDS=2`): LSD covers far more than a random policy
-and HaSD, over two seeds, enters hazards less than LSD. Also checks the run directory that `make train` writes.
+"""End-to-end `quick` preset (`make train ALPHAS=0,0.2 SEEDS=2`): LSD covers far more than a random policy;
+HaSD, over two seeds, keeps most of LSD's coverage while it enters hazards less; the collapse probe sees the
+ground truth and LSD as their geometry says, and r_psi's preference for the safe rays. Also checks the run
+directory that `make train` writes.
 
 LSD is the alpha = 0 run of the HaSD group: its reward is LSD's exactly, and one vmapped group of the
-runs costs a CPU less than separate groups (one compile). Two seeds, because one quick run of HaSD is
-not reliably safer than LSD: rounding-level changes to the TQC target or to Adam move seed 0's HaSD
-hazard rate between 0.010 and 0.059, against LSD's 0.048-0.057."""
+runs costs a CPU less than separate groups (one compile). Two seeds, because one quick run's hazard rate
+moves with rounding-level changes (to the TQC target, to Adam); the claims are on the mean over seeds."""
 import json
 import os
 
@@ -44,7 +45,23 @@ def test_quick_lsd_and_hasd(tmp_path):
         assert hasd_m["coverage"] > 2 * rand
         # the reward model ranks fresh buffer pairs as the teacher does, well above chance (0.5)
         assert hasd_m["rpsi_pair_agreement"] > 0.65 and hasd_m["rpsi_return_corr"] > 0.3
-    assert np.mean([m["hazard_rate"] for m in hasd_runs]) < np.mean([m["hazard_rate"] for m in lsd_runs])
+    mean = lambda runs, k: float(np.mean([m[k] for m in runs]))  # noqa: E731
+    # diverse and safe: most of LSD's reach (measured: 0.95 of it) at well under its hazard rate (0.36 of it)
+    assert mean(hasd_runs, "coverage") > 0.8 * mean(lsd_runs, "coverage")
+    assert mean(hasd_runs, "hazard_rate") < 0.7 * mean(lsd_runs, "hazard_rate")
+    # the collapse probe: 180 rays, 64 of them through a hazard (known geometry); the teacher rates the safe
+    # rays the same and the hazard rays lower; LSD's R_DSD alone picks nearly every heading, a hazard share
+    # of rays as the geometry gives; r_psi rates the safe rays above the hazard rays, and HaSD's headings
+    # go through hazards less often than LSD's
+    for m in lsd_runs + hasd_runs:
+        assert (m["probe_rays"], m["probe_hazard_rays"]) == (180, 64)
+        assert m["probe_gt_safe_range"] < 1e-3 and m["probe_gt_hazard_gap"] > 5
+        assert m["probe_dsd_range"] > 1
+    for m in lsd_runs:
+        assert m["probe_headings"] >= 150 and 0.3 < m["probe_hazard_share"] < 0.42
+    for m in hasd_runs:
+        assert abs(m["probe_alpha"] - 0.2) < 1e-6 and m["probe_rpsi_hazard_gap"] > 0
+    assert mean(hasd_runs, "probe_hazard_share") < 0.7 * mean(lsd_runs, "probe_hazard_share")
     # the run directory (hasd_jax/rundir.py)
     run = os.path.join(hasd_group, "s0_a0.2")
     for f in ("config.json", "metrics.jsonl", "eval/rollouts.npz", "eval/metrics.json", "plots/skills.png",
