@@ -78,24 +78,26 @@ PARAMETERS = {"dsd_scale": "skill.dsd_scale", "teacher_beta": "feedback.teacher_
               "pessimism": "feedback.pessimism"}
 
 
+def _parameter(part: str) -> dict[str, Any]:
+    """The override of a `key=value` variant (KeyError: an unknown key; ValueError: not a number)."""
+    key, value = part.split("=", 1)
+    number = float(value)
+    return {PARAMETERS[key]: int(number) if key == "query_window" else number}
+
+
 def _changes(part: str, cfg: TrainConfig) -> dict[str, Any]:
     """The overrides of one named or `key=value` variant."""
-    if "=" in part:
-        key, value = part.split("=", 1)
-        number = float(value)
-        return {PARAMETERS[key]: int(number) if key == "query_window" else number}
-    return VARIANTS[part][1](cfg)
+    return _parameter(part) if "=" in part else VARIANTS[part][1](cfg)
 
 
 def _known(part: str) -> bool:
     if "=" not in part:
         return part in VARIANTS
-    key, value = part.split("=", 1)
     try:
-        float(value)
-    except ValueError:
+        _parameter(part)
+    except (KeyError, ValueError):
         return False
-    return key in PARAMETERS
+    return True
 
 
 # The quick preset with the paper's updates per env step and its initial entropy temperature: 4 envs with

@@ -79,8 +79,9 @@ def mean_front(rows: Sequence[dict]) -> list[dict]:
 
 def pareto_mask(front: Sequence[dict], x: str = "coverage", y: str = "alignment") -> np.ndarray:
     """Which rows no other row dominates in (x, y), both maximised."""
-    p = np.asarray([[r[x], r[y]] for r in front], np.float64).reshape(-1, 2)
-    return np.asarray([not np.any(np.all(p >= q, axis=1) & np.any(p > q, axis=1)) for q in p], bool)
+    from hasd_jax.evaluate import pareto_mask as mask
+
+    return mask([[r[x], r[y]] for r in front])
 
 
 def knee_index(front: Sequence[dict], x: str = "coverage", y: str = "alignment") -> int:
@@ -171,7 +172,7 @@ def alpha_group(group: RunDir | str, alphas: Sequence[float] | None = None, pick
     rows, skills = [], {}
     for i, r in enumerate(table):
         actor = jax.tree.map(lambda x: x[i], actors)
-        key = jax.random.PRNGKey(10_000 + r["seed"])  # evaluate_group's key: the same skills
+        key = evaluate.eval_key(r["seed"])  # evaluate_group's: the same skills
         for a in alphas:
             rolled = evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=a, rollout=rollout)
             m = evaluate.metrics_from_rollouts(rolled, trainer.env.room)

@@ -175,11 +175,8 @@ def cmd_train(a: Train) -> int:
     table = rd.load()[1] if sharding.is_writer() else []
     if not a.no_eval:
         _print_results(evaluate.evaluate_group(rd, trainer, states))
-        if a.logger == "tensorboard" and table:
-            writers = tblog.Writers([rd.run(r["name"]) for r in table])
-            for i in range(len(table)):
-                writers.figures(i, trainer.total_steps * cfg.num_envs)
-            writers.close()
+        if a.logger == "tensorboard":
+            tblog.write_figures([rd.run(r["name"]) for r in table], trainer.total_steps * cfg.num_envs)
     for r in table:
         run = rd.run(r["name"])
         print(f"run {r['name']}: {run.root}  plots: {run.plots}" + (f"  tensorboard: {run.tensorboard}"
@@ -195,9 +192,8 @@ def cmd_eval(a: Eval) -> int:
 
     rd = RunDir(a.run)
     cfg, _ = rd.load()
-    results = runner.evaluate_checkpoint(rd, alphas=parse_numbers(a.alphas, "alphas"), devices=a.devices,
-                                         sample_actions=a.sample_actions, teacher=teacher_for(cfg.feedback.teacher))
-    _print_results(results)
+    _print_results(runner.evaluate_checkpoint(rd, alphas=parse_numbers(a.alphas, "alphas"), devices=a.devices,
+                                              sample_actions=a.sample_actions, teacher=teacher_for(cfg.feedback.teacher)))
     return 0
 
 
@@ -208,10 +204,7 @@ def cmd_alpha(a: Alpha) -> int:
 
     rd = RunDir(a.run)
     cfg, _ = rd.load()
-    alphas = parse_numbers(a.alphas, "alphas")
-    if a.pick:
-        alpha_front.parse_pick(a.pick)  # a bad rule fails before the checkpoint is read
-    alpha_front.alpha_group(rd, alphas, a.pick, teacher=teacher_for(cfg.feedback.teacher))
+    alpha_front.alpha_group(rd, parse_numbers(a.alphas, "alphas"), a.pick, teacher=teacher_for(cfg.feedback.teacher))
     return 0
 
 
@@ -271,16 +264,14 @@ def _parse(argv: list[str]):
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):
-            return tyro.extras.subcommand_cli_from_dict({k: c for k, (c, _) in COMMANDS.items()}, args=argv)
+            cmd = tyro.extras.subcommand_cli_from_dict({k: c for k, (c, _) in COMMANDS.items()}, args=argv)
     except SystemExit as e:
-        text = err.getvalue()
         if e.code not in (0, None):
-            print(f"error: {_usage_message(text)}", file=sys.stderr)
-        sys.stderr.write(text)
+            print(f"error: {_usage_message(err.getvalue())}", file=sys.stderr)
+        sys.stderr.write(err.getvalue())
         raise
-    finally:
-        if not sys.exc_info()[0]:
-            sys.stderr.write(err.getvalue())
+    sys.stderr.write(err.getvalue())
+    return cmd
 
 
 def main(argv: list[str] | None = None) -> int:

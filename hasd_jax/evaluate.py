@@ -154,15 +154,16 @@ def load_rollouts(path: str) -> dict[str, np.ndarray]:
 
 # -------------------------------------------------------------------------------------------
 # Pareto front and hypervolume (maximisation of both objectives)
+def pareto_mask(points: Sequence[Sequence[float]]) -> np.ndarray:
+    """Which points no other point dominates."""
+    p = np.asarray(points, np.float64).reshape(-1, 2)
+    return np.asarray([not np.any(np.all(p >= q, axis=1) & np.any(p > q, axis=1)) for q in p], bool)
+
+
 def pareto_front(points: Sequence[Sequence[float]]) -> np.ndarray:
     """Non-dominated points, sorted by the first objective."""
     p = np.asarray(points, np.float64).reshape(-1, 2)
-    keep = []
-    for i, q in enumerate(p):
-        dominated = np.any(np.all(p >= q, axis=1) & np.any(p > q, axis=1))
-        if not dominated:
-            keep.append(i)
-    front = np.unique(p[keep], axis=0)
+    front = np.unique(p[pareto_mask(p)], axis=0)
     return front[np.argsort(front[:, 0])]
 
 
@@ -184,6 +185,12 @@ def hypervolume_2d(points: Sequence[Sequence[float]], reference: tuple[float, fl
 
 # -------------------------------------------------------------------------------------------
 # A trained group's evaluation, written into its run directory
+def eval_key(seed: int) -> jax.Array:
+    """The key a run of this seed draws its evaluated skills from, so that every tool that rolls out a
+    run's skills again (the alpha grid, the frames) shows the same ones."""
+    return jax.random.PRNGKey(10_000 + seed)
+
+
 def eval_alphas(cfg: TrainConfig, alphas: tuple[float, ...] | None) -> tuple[float, ...] | None:
     """The alphas `evaluate_group` rolls out: those asked, else an alpha-input method's training set,
     else None (each run at its own alpha)."""
@@ -296,7 +303,7 @@ def evaluate_group(group: RunDir | str, trainer: Trainer, states: Any, trained_s
     for i, r in enumerate(runs):
         run = rd.run(r["name"])
         actor = jax.tree.map(lambda x: x[i], actors)
-        key = jax.random.PRNGKey(10_000 + r["seed"])
+        key = eval_key(r["seed"])
         os.makedirs(run.eval_dir(sample_actions), exist_ok=True)
         if alphas is None:
             parts = [(None, rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=r["alpha"], rollout=rollout))]

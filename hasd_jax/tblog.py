@@ -73,3 +73,11 @@ class Writers:
         for w in self._open.values():
             w.close()
         self._open.clear()
+
+
+def write_figures(runs: Sequence[RunPaths], step: int) -> None:
+    """Each run's evaluation figures (`FIGURES`, where present) as images at `step` in its tb/."""
+    writers = Writers(runs)
+    for i in range(len(writers.runs)):
+        writers.figures(i, step)
+    writers.close()
