@@ -26,6 +26,7 @@ ROBOTS  ?=
 METHODS ?=
 STORED  ?=
 LOGGER  ?=
+SWEEP   ?=
 PICK    ?=
 SKILLS  ?=
 STAMP    = $(VENV)/.installed
@@ -34,7 +35,8 @@ comma := ,
 TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS) --out $(OUT) \
 	$(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(BUDGETS),--budgets $(BUDGETS)) $(if $(STEPS),--steps $(STEPS)) \
 	$(if $(NAME),--name $(NAME)) \
-	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES)) $(if $(LOGGER),--logger $(LOGGER))
+	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES)) $(if $(LOGGER),--logger $(LOGGER)) \
+	$(if $(SWEEP),--sweep $(SWEEP))
 
 .PHONY: install install-test install-tensorboard browser train eval alpha render tensorboard test bench bench-sharding bench-rooms profile install-cuda-aot gpu-kernels experiment report label reward-model clean
 
@@ -63,7 +65,7 @@ $(STAMP)-tensorboard: pyproject.toml | $(BIN)/python
 browser:  ## Debian's chromium for the labeling page's browser test (Playwright drives it; nothing is downloaded)
 	@command -v chromium >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
-train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=0.2 BUDGETS= STEPS= OUT=runs DEVICES= (-1: all GPUs)
+train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=0.2 BUDGETS= STEPS= OUT=runs DEVICES= (-1: all GPUs) SWEEP="sac.critic_lr=1e-3,3e-4"
 	$(BIN)/python -m hasd_jax train $(TRAIN_ARGS)
 
 eval: install  ## make eval RUN=runs/nav2d/hasd/<name>

@@ -26,16 +26,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from hasd_jax import tqc
-from hasd_jax.config import make_config
+from hasd_jax.config import hyper, make_config
 from hasd_jax.train import make_trainer, run_inputs
 
 
 def bare_tqc_loop(cfg, obs_dim: int, act_dim: int, runs: int, updates: int):
     """The jitted bare `update_block` loop on fixed random batches, its states and its critic updates per call."""
     m = tqc.make_sac(cfg.sac, act_dim)
+    hp = hyper(cfg).sac  # the run's SAC settings as arrays, as the full step reads them
     B, U = cfg.sac.batch_size, cfg.sac.utd
     keys = jax.random.split(jax.random.PRNGKey(0), runs)
-    states = jax.vmap(lambda k: tqc.init_sac(m, k, obs_dim, act_dim, 0.0))(keys)
+    states = jax.vmap(lambda k: tqc.init_sac(m, hp, k, obs_dim, act_dim))(keys)
     batch = {"obs": jnp.ones((U, B, obs_dim)), "next_obs": jnp.ones((U, B, obs_dim)), "action": jnp.zeros((U, B, act_dim))}
     rewards = jnp.zeros((U, B))
     steps = max(1, updates // U)
@@ -43,7 +44,7 @@ def bare_tqc_loop(cfg, obs_dim: int, act_dim: int, runs: int, updates: int):
     @jax.jit
     def loop(states, key):
         def body(s, k):
-            s = jax.vmap(lambda si, ki: tqc.update_block(m, si, batch, rewards, ki, cfg.sac.policy_delay)[0])(
+            s = jax.vmap(lambda si, ki: tqc.update_block(m, hp, si, batch, rewards, ki, cfg.sac.policy_delay)[0])(
                 s, jax.random.split(k, runs))
             return s, None
 

@@ -12,6 +12,7 @@ alternated blocks.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -37,10 +38,10 @@ FORMS = {"sort": (sorted_kept, tqc.quantile_huber_loss),
          "topk_fused": (tqc.truncated_target, tqc.quantile_huber_loss_fused)}
 
 
-def critic_step(m: tqc.SACModules, form: str):
+def critic_step(m: tqc.SACModules, hp, form: str):
     """`tqc.critic_update` with the target's truncation and the loss in `form` ('topk' is tqc's own)."""
     truncate, quantile_loss = FORMS[form]
-    return lambda s, b, key: tqc.critic_update(m, s, b["obs"], b["action"], b["reward"], b["next_obs"],
+    return lambda s, b, key: tqc.critic_update(m, hp, s, b["obs"], b["action"], b["reward"], b["next_obs"],
                                                b["discount"], key, truncate=truncate,
                                                quantile_loss=quantile_loss)[0]
 
@@ -50,12 +51,13 @@ def main(batch: int = 256, blocks: int = 5, calls: int = 100, out: str | None = 
     tr = make_trainer(cfg)
     obs_dim, act_dim = tr.policy_obs_dim, tr.act_dim  # the policy's input: Nav2D's (x, y) and the skill
     m = tqc.make_sac(cfg.sac, act_dim)
-    s = tqc.init_sac(m, jax.random.PRNGKey(0), obs_dim, act_dim, 0.0)
+    hp = dataclasses.replace(cfg.sac, init_log_temperature=0.0)
+    s = tqc.init_sac(m, hp, jax.random.PRNGKey(0), obs_dim, act_dim)
     k = jax.random.split(jax.random.PRNGKey(1), 4)
     b = {"obs": jax.random.normal(k[0], (batch, obs_dim)), "next_obs": jax.random.normal(k[1], (batch, obs_dim)),
          "action": jax.random.uniform(k[2], (batch, act_dim), minval=-1.0, maxval=1.0),
          "reward": jax.random.normal(k[3], (batch,)), "discount": jnp.full((batch,), cfg.sac.gamma)}
-    steps = {f: jax.jit(critic_step(m, f)) for f in FORMS}
+    steps = {f: jax.jit(critic_step(m, hp, f)) for f in FORMS}
     for f in steps.values():
         jax.block_until_ready(f(s, b, k[0]))  # compile
     ms = {f: [] for f in steps}

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from hasd_jax import evaluate, plots, runner
-from hasd_jax.config import ConfigError, TrainConfig, make_config
+from hasd_jax.config import ConfigError, TrainConfig, make_config, variant_label
 from hasd_jax.labeling.learned import teacher_for
 from hasd_jax.methods import get_method
 from hasd_jax.rundir import RunDir
@@ -110,6 +110,7 @@ def group_rows(res: dict[str, dict], tag: str, cfg: TrainConfig, rd: RunDir) -> 
     group = str(rd)
     for name, m in res.items():
         base = {"tag": tag, "run": name, "method": cfg.method, "env": cfg.env, "seed": m["seed"], "steps": cfg.steps,
+                **({"variant": variant_label(tuple(tuple(kv) for kv in m["settings"]))[1:]} if m.get("settings") else {}),
                 **{k: m[k] for k in REWARD_MODEL_KEYS + ("budget",) if k in m},  # one reward model per run
                 **{k: v for k, v in m.items() if k.startswith("probe_") and not isinstance(v, dict)}}
         if "per_alpha" in m:

@@ -12,7 +12,8 @@ import dataclasses
 import sys
 from typing import Callable
 
-from experiments import downstream, nav2d, nav2d_collapse, paper_claims, random_start_reward, report, rooms
+from experiments import (downstream, nav2d, nav2d_collapse, nav2d_scale, paper_claims, random_start_reward, report,
+                         rooms)
 from experiments.common import SCALES
 
 
@@ -47,6 +48,9 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("nav2d_collapse", nav2d_collapse.main, ("smoke", "quick", "testbed", "paper"),
                ("metrics.csv", "ablation.csv", "ablation.md", "figure.png", "probes.png"),
                "HaSD's skill collapse, one cause at a time, with the collapse probe"),
+    Experiment("nav2d_scale", nav2d_scale.main, ("smoke", "quick", "testbed", "paper"),
+               ("metrics.csv", "table.csv", "table.md", "checks.csv", "figure.png", "front.png"),
+               "what alpha means under each reading of the reward scale (hasd_jax/reward_scale.py)"),
     Experiment("hazard_room_pareto", rooms.main, SCALES, ("metrics.csv", "hypervolume.csv", "figure.png"),
                "Hazard-Room per robot: LSD, HaSD, alpha-HaSD and SMERL+PbRL on the Pareto front"),
     Experiment("push_room_box_coverage", rooms.main, SCALES, ("metrics.csv", "box_coverage.csv", "figure.png"),

@@ -10,6 +10,9 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import jax
+import jax.numpy as jnp
+
 from hasd_jax.errors import ConfigError
 from hasd_jax.methods import METHODS as _REGISTRY
 
@@ -21,25 +24,33 @@ REWARD_INPUTS = ("state_action", "next_state")
 PRESETS = ("quick", "paper", "fast")
 FAST_ENVS = 16  # envs per run in the `fast` preset
 AHASD_ALPHAS = (1.0, 0.5, 0.2, 0.1, 0.0)
+_PER_RUN = "per_run"
+
+
+def per_run(default: Any) -> Any:
+    """A field that may differ between the runs of one group: a number that changes no shape and no code
+    path, so it travels into the compiled step with each run's state (`TrainConfig.variants`, `--sweep`),
+    as alpha does. Every other field is static: the same for the whole group, part of what is compiled."""
+    return field(default=default, metadata={_PER_RUN: True})
 
 
 @dataclass(frozen=True)
 class SACConfig:
     hidden: tuple[int, ...] = (256, 256)
-    critic_lr: float = 3e-4
-    actor_lr: float = 1e-4
+    critic_lr: float = per_run(3e-4)
+    actor_lr: float = per_run(1e-4)
     n_critics: int = 3
     n_quantiles: int = 25
     drop_per_net: int = 2
     utd: int = 4  # critic updates per scan step
     policy_delay: int = 2  # one actor/entropy update every `policy_delay` critic updates
     batch_size: int = 256
-    gamma: float = 0.99
-    tau: float = 0.005  # Polyak rate (the appendix's smoothing coefficient 0.995 = 1 - tau)
-    init_log_temperature: float = 0.0  # log of SAC's entropy temperature at the start
+    gamma: float = per_run(0.99)
+    tau: float = per_run(0.005)  # Polyak rate (the appendix's smoothing coefficient 0.995 = 1 - tau)
+    init_log_temperature: float = per_run(0.0)  # log of SAC's entropy temperature at the start
     # entropy-temperature lr; None = actor_lr (every preset sets the critic's: reference_temperature). Adam
     # moves log(temperature) by about lr per step, so with N envs per scan step it anneals N x slower in env steps
-    temperature_lr: float | None = None
+    temperature_lr: float | None = per_run(None)
     # cleanRL's delayed update: after every `policy_delay` critic steps, `policy_delay` actor and temperature
     # steps (its "compensate for the delay" loop), so both step as often as the critic; False: one of each
     compensate_delay: bool = False
@@ -58,14 +69,14 @@ class SACConfig:
 class SkillConfig:
     z_dim: int = 2
     phi_hidden: tuple[int, ...] = (256, 256)
-    phi_lr: float = 3e-4
-    dual_lambda0: float = 3000.0
-    dual_eps: float = 1e-6
-    dual_lr: float = 3e-4
+    phi_lr: float = per_run(3e-4)
+    dual_lambda0: float = per_run(3000.0)
+    dual_eps: float = per_run(1e-6)
+    dual_lr: float = per_run(3e-4)
     phi_updates: int = 1  # phi gradient steps per scan step
     # k in HaSD's r = alpha * r_psi + k * r_DSD (the paper's equation has k = 1; k is alpha / k there, since the
     # temperature auto-tunes): CSD-locomotion's --sac_scale_reward. A departure from the paper, off by default.
-    dsd_scale: float = 1.0
+    dsd_scale: float = per_run(1.0)
     diayn_skills: int = 0  # 0 = continuous z for DIAYN (Gaussian q), >0 = that many discrete skills
 
 
@@ -78,34 +89,44 @@ class FeedbackConfig:
     start: int = 30_000  # tau: env step of the first session (alpha = 0 before it)
     ensemble: int = 3
     hidden: tuple[int, ...] = (256, 256, 256)
-    lr: float = 3e-4
+    lr: float = per_run(3e-4)
     batch_size: int = 128
-    max_epochs: int = 200
-    stop_accuracy: float = 0.97
+    max_epochs: int = per_run(200)
+    stop_accuracy: float = per_run(0.97)
     selection: str = "uniform"
     candidates: int = 10  # disagreement/entropy draw this many times `queries` candidates
     # query candidates come from the newest episodes holding this many transitions (0: the whole buffer):
     # BPref/PEBBLE's reward_model.py draws from its last 100 episodes of 1000 steps, i.e. 100K transitions
     # (100 Nav2D episodes would be 7,500, less than one feedback interval, so every session would label
     # only the skills of the moment)
-    query_window: int = 100_000
+    query_window: int = per_run(100_000)
     # what r_psi reads: "state_action" r_psi(s, a) as PEBBLE, or "next_state" r_psi(s') (a departure)
     reward_input: str = "state_action"
     # the policy's reward is the ensemble's mean - pessimism * its std (0: the mean, as PEBBLE; a departure)
-    pessimism: float = 0.0
+    pessimism: float = per_run(0.0)
     teacher: str = ""  # '' = the env's ground truth; 'human'; 'learned:<path>'; a teacher name
-    skip_threshold: float = -math.inf  # skip a query when max segment return <= this
-    equal_threshold: float = 0.0  # label 0.5 when |R1 - R2| < this
-    mistake: float = 0.0  # flip probability
+    skip_threshold: float = per_run(-math.inf)  # skip a query when max segment return <= this
+    equal_threshold: float = per_run(0.0)  # label 0.5 when |R1 - R2| < this
+    mistake: float = per_run(0.0)  # flip probability
     # BPref's Bradley-Terry rational teacher: sigma2 is preferred with probability sigmoid(beta (R2 - R1))
     # (inf: always the higher return, BPref's oracle). A finite beta makes near-ties coin flips, so r_psi
     # learns no preference between what the teacher barely tells apart, and r_psi ~ beta * r_true.
-    teacher_beta: float = math.inf
-    myopic_gamma: float = 1.0  # step weight gamma^(seg - 1 - t)
+    teacher_beta: float = per_run(math.inf)
+    myopic_gamma: float = per_run(1.0)  # step weight gamma^(seg - 1 - t)
 
     @property
     def budget(self) -> int:
         return self.queries * self.sessions
+
+
+@dataclass(frozen=True)
+class ScaleConfig:
+    """How r_psi and r_DSD are put on one scale before alpha weighs them, for the methods that add
+    r_psi to a skill reward (`hasd_jax/reward_scale.py` says what each mode does and what it follows)."""
+
+    mode: str = "raw"  # raw | metra | normalised | threshold | gate
+    threshold: float = per_run(0.7)  # tau of `threshold`: r~_psi above it costs nothing (CDP's Nav2D value)
+    momentum: float = per_run(0.99)  # per update, of r_DSD's running mean and square (`normalised`)
 
 
 @dataclass(frozen=True)
@@ -117,14 +138,14 @@ class CDPConfig:
     codes: int = 10  # K skills = codebook size
     code_dim: int = 10
     hidden: tuple[int, ...] = (32, 32)
-    beta: float = 0.7  # keep states whose min-max normalised r_psi exceeds beta
-    commitment: float = 0.3
-    lr: float = 1e-3
+    beta: float = per_run(0.7)  # keep states whose min-max normalised r_psi exceeds beta
+    commitment: float = per_run(0.3)
+    lr: float = per_run(1e-3)
     fit_steps: int = 1000
     fit_batch: int = 256
     fit_samples: int = 20_000  # buffer transitions scored by r_psi at the switch
     knn: int = 5  # k of the k-NN state-entropy bonus (phase 1)
-    pref_weight: float = 1.0  # w of w * r_psi in phase 1 (the reference adds r_hat unscaled)
+    pref_weight: float = per_run(1.0)  # w of w * r_psi in phase 1 (the reference adds r_hat unscaled)
     reset_sac: bool = True  # phase 2 starts a fresh SAC, as the reference trains a new agent
 
 
@@ -159,10 +180,15 @@ class TrainConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
     cdp: CDPConfig = field(default_factory=CDPConfig)
-    smerl_epsilon: float = 0.1  # SMERL: bonus on episodes with return >= R* - eps |R*|
-    smerl_weight: float = 10.0  # SMERL's w
-    smerl_bonus: str = "dsd"  # the diversity bonus: 'dsd' (over LSD, as the paper) or 'diayn' 
+    smerl_epsilon: float = per_run(0.1)  # SMERL: bonus on episodes with return >= R* - eps |R*|
+    smerl_weight: float = per_run(10.0)  # SMERL's w
+    smerl_bonus: str = "dsd"  # the diversity bonus: 'dsd' (over LSD, as the paper) or 'diayn'
+    # Runs of one compiled step that differ in per-run fields (`per_run`): each variant is a tuple of
+    # (dotted key, value) pairs applied to this config; () is one variant, the config itself. The run table
+    # is variants x alphas x budgets x seeds (`--sweep key=v1,v2` makes the product of its keys).
+    variants: tuple[tuple[tuple[str, Any], ...], ...] = ()
 
     # ---------------------------------------------------------------------------------
     @property
@@ -205,8 +231,13 @@ class TrainConfig:
         return self.feedback if queries == self.feedback.queries else replace(self.feedback, queries=queries)
 
     @property
+    def run_variants(self) -> tuple[tuple[tuple[str, Any], ...], ...]:
+        """The group's variants: `variants`, or the one variant of no changes."""
+        return tuple(self.variants) or ((),)
+
+    @property
     def num_runs(self) -> int:
-        return self.seeds * len(self.run_alphas) * len(self.run_budgets)
+        return len(self.run_variants) * self.seeds * len(self.run_alphas) * len(self.run_budgets)
 
     @property
     def uses_feedback(self) -> bool:
@@ -214,6 +245,63 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-run fields: the config classes are pytrees whose leaves are their per-run fields (all else is
+# static metadata), so a run's settings are `with_settings(cfg, variant)` and its compiled step reads
+# them from `hyper(...)`, the same config with those leaves as arrays.
+GROUPS = {"sac": SACConfig, "skill": SkillConfig, "feedback": FeedbackConfig, "scale": ScaleConfig, "cdp": CDPConfig}
+
+
+def _register(cls: type) -> None:
+    nested = set(GROUPS) if cls is TrainConfig else set()
+    fs = dataclasses.fields(cls)
+    jax.tree_util.register_dataclass(
+        cls, data_fields=[f.name for f in fs if f.metadata.get(_PER_RUN) or f.name in nested],
+        meta_fields=[f.name for f in fs if not (f.metadata.get(_PER_RUN) or f.name in nested)])
+
+
+for _cls in (*GROUPS.values(), TrainConfig):
+    _register(_cls)
+
+
+def per_run_keys() -> tuple[str, ...]:
+    """Every per-run field as a dotted key ('sac.critic_lr', 'smerl_weight')."""
+    keys = [f"{g}.{f.name}" for g, cls in GROUPS.items() for f in dataclasses.fields(cls) if f.metadata.get(_PER_RUN)]
+    keys += [f.name for f in dataclasses.fields(TrainConfig) if f.metadata.get(_PER_RUN)]
+    return tuple(keys)
+
+
+def known_keys() -> tuple[str, ...]:
+    """Every field as a dotted key."""
+    keys = [f"{g}.{f.name}" for g, cls in GROUPS.items() for f in dataclasses.fields(cls)]
+    keys += [f.name for f in dataclasses.fields(TrainConfig) if f.name not in GROUPS]
+    return tuple(keys)
+
+
+def with_settings(cfg: TrainConfig, settings: tuple[tuple[str, Any], ...] | dict[str, Any]) -> TrainConfig:
+    """`cfg` with dotted keys set (one variant's run config; nothing validated here)."""
+    items = settings.items() if isinstance(settings, dict) else settings
+    for key, value in items:
+        if "." in key:
+            group, name = key.split(".", 1)
+            cfg = replace(cfg, **{group: replace(getattr(cfg, group), **{name: value})})
+        else:
+            cfg = replace(cfg, **{key: value})
+    return cfg
+
+
+def hyper(cfg: TrainConfig) -> TrainConfig:
+    """The run's per-run fields as arrays (float32, int32 for integer fields), in the config's own shape:
+    what the compiled step reads them from. `sac.temperature_lr` None is resolved to the actor's lr."""
+    cfg = replace(cfg, sac=replace(cfg.sac, temperature_lr=cfg.sac.effective_temperature_lr))
+    return jax.tree.map(lambda v: jnp.asarray(v, jnp.int32 if isinstance(v, int) else jnp.float32), cfg)
+
+
+def variant_label(variant: tuple[tuple[str, Any], ...]) -> str:
+    """A variant's part of a run name: '_sac.critic_lr=0.001_skill.dsd_scale=5' ('' for no changes)."""
+    return "".join(f"_{k}={v:g}" if isinstance(v, float) else f"_{k}={v}" for k, v in variant)
 
 
 # Every room preset caps MJX's line search at 8 steps (MuJoCo's default is 50). Under vmap each of the
@@ -320,10 +408,12 @@ def config_from_dict(d: dict[str, Any]) -> TrainConfig:
     """Inverse of TrainConfig.to_dict (lists back to tuples, renamed options under their new names),
     validated: how a config.json is read."""
     d = dict(d)
-    for key, cls in (("sac", SACConfig), ("skill", SkillConfig), ("feedback", FeedbackConfig), ("cdp", CDPConfig)):
+    for key, cls in (("sac", SACConfig), ("skill", SkillConfig), ("feedback", FeedbackConfig), ("scale", ScaleConfig),
+                     ("cdp", CDPConfig)):
         sub = {_renamed(key, k): tuple(v) if isinstance(v, list) else v for k, v in d.get(key, {}).items()}
         d[key] = cls(**sub)
     d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+    d["variants"] = tuple(tuple(tuple(kv) for kv in v) for v in d.get("variants", ()))
     names = {f.name for f in dataclasses.fields(TrainConfig)}
     cfg = TrainConfig(**{k: v for k, v in d.items() if k in names})
     validate(cfg)
@@ -358,7 +448,7 @@ def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick",
         raise ConfigError(f"unknown option {bad[0]!r}")
     cfg = TrainConfig(**values)
     for group, kv in nested.items():
-        if group not in ("sac", "skill", "feedback", "cdp"):
+        if group not in ("sac", "skill", "feedback", "scale", "cdp"):
             raise ConfigError(f"unknown option group {group!r}")
         sub = getattr(cfg, group)
         bad = [n for n in kv if n not in {f.name for f in dataclasses.fields(sub)}]
@@ -407,6 +497,7 @@ def validate(cfg: TrainConfig) -> None:
         _check(a >= 0, f"alpha must be >= 0 for training, got {a} (the paper warns that a negative alpha "
                        "learns skills contrary to human values)")
     _check_budgets(cfg)
+    _check_variants(cfg)
     s, k, f = cfg.sac, cfg.skill, cfg.feedback
     for name in ("utd", "policy_delay", "batch_size", "n_critics", "n_quantiles"):
         _check(getattr(s, name) > 0, f"sac.{name} must be positive")
@@ -434,6 +525,7 @@ def validate(cfg: TrainConfig) -> None:
            f"feedback.reward_input must be one of {', '.join(REWARD_INPUTS)}, got {f.reward_input!r}")
     _check(f.pessimism >= 0, f"feedback.pessimism must be >= 0, got {f.pessimism}")
     _check(k.dsd_scale > 0, f"skill.dsd_scale must be positive, got {k.dsd_scale}")
+    _check_scale(cfg)
     _check(isinstance(s.compensate_delay, bool), f"sac.compensate_delay must be true or false, got {s.compensate_delay!r}")
     _check(f.candidates >= 1 and f.ensemble >= 1 and f.batch_size >= 1 and f.max_epochs >= 1, "invalid feedback settings")
     if f.teacher and f.teacher != "human" and not f.teacher.startswith("learned:"):
@@ -465,6 +557,86 @@ def validate(cfg: TrainConfig) -> None:
         last = f.start + (f.sessions - 1) * f.frequency
         _check(last < c.switch, f"cdp: the last feedback session (step {last}) must come before cdp.switch "
                                 f"({c.switch}): the preferred region is fit once, at the switch")
+
+
+def _field_type(key: str) -> str:
+    """The annotation of a dotted key's field, as written ('float', 'int', 'float | None', ...)."""
+    group, _, name = key.rpartition(".")
+    cls = GROUPS[group] if group else TrainConfig
+    return str(next(f.type for f in dataclasses.fields(cls) if f.name == name))
+
+
+def check_settings_key(key: str) -> None:
+    """A key a variant or --sweep may set: a per-run field (ConfigError naming the problem otherwise)."""
+    if key in per_run_keys():
+        return
+    if key in known_keys():
+        raise ConfigError(f"{key} changes shapes or code paths, so it cannot differ between the runs of one "
+                          f"compiled group: run one group per value (per-run keys: {', '.join(per_run_keys())})")
+    raise ConfigError(f"unknown option {key!r} to sweep (per-run keys: {', '.join(per_run_keys())})")
+
+
+def _check_variants(cfg: TrainConfig) -> None:
+    """Each variant sets per-run keys to values of their type, distinct variants, and each variant's
+    run config is valid."""
+    _check(isinstance(cfg.variants, tuple), f"variants must be a tuple, got {type(cfg.variants).__name__}")
+    if not cfg.variants:
+        return
+    _check(len(set(cfg.variants)) == len(cfg.variants), "variants must be distinct")
+    base = replace(cfg, variants=())
+    for v in cfg.variants:
+        _check(isinstance(v, tuple) and len(v) > 0, f"a variant must set at least one key, got {v!r}")
+        for key, value in v:
+            check_settings_key(key)
+            kind = _field_type(key)
+            ok = (isinstance(value, int) and not isinstance(value, bool)) if kind == "int" else (
+                isinstance(value, (int, float)) and not isinstance(value, bool))
+            _check(ok, f"{key} takes {'an integer' if kind == 'int' else 'a number'}, got {value!r}")
+        try:
+            validate(with_settings(base, v))
+        except ConfigError as e:
+            raise ConfigError(f"variant {' '.join(f'{k}={x}' for k, x in v)}: {e}") from None
+
+
+def sweep_variants(sweep: dict[str, tuple[Any, ...]]) -> tuple[tuple[tuple[str, Any], ...], ...]:
+    """`--sweep`'s product grid as variants, the first key slowest: {'a': (1, 2), 'b': (3,)} ->
+    ((('a', 1), ('b', 3)), (('a', 2), ('b', 3)))."""
+    import itertools
+
+    for key, values in sweep.items():
+        check_settings_key(key)
+        _check(len(values) > 0, f"sweep {key} has no values")
+        _check(len(set(values)) == len(values), f"sweep {key} repeats a value: {values}")
+    keys = list(sweep)
+    return tuple(tuple(zip(keys, combo)) for combo in itertools.product(*(sweep[k] for k in keys)))
+
+
+def parse_sweep_value(key: str, text: str) -> Any:
+    """One value of `--sweep key=v1,v2` in its field's type (an integer field takes integers only)."""
+    check_settings_key(key)
+    kind = _field_type(key)
+    try:
+        number = float(text)
+    except ValueError:
+        raise ConfigError(f"sweep {key}: {text!r} is not a number") from None
+    if kind == "int":
+        _check(number.is_integer() and "." not in text and "e" not in text.lower(),
+               f"sweep {key}: {text!r} is not an integer")
+        return int(number)
+    return number
+
+
+def _check_scale(cfg: TrainConfig) -> None:
+    """A scale mode other than raw needs a method that adds r_psi to a skill reward."""
+    from hasd_jax.reward_scale import MODES
+
+    sc = cfg.scale
+    _check(sc.mode in MODES, f"scale.mode must be one of {', '.join(MODES)}, got {sc.mode!r}")
+    supported = _REGISTRY[cfg.method].scale_modes
+    _check(sc.mode in supported, f"scale.mode {sc.mode!r} does not apply to {cfg.method} "
+                                 f"(its modes: {', '.join(supported)})")
+    _check(math.isfinite(sc.threshold), f"scale.threshold must be finite, got {sc.threshold}")
+    _check(0.0 <= sc.momentum < 1.0, f"scale.momentum must be in [0, 1), got {sc.momentum}")
 
 
 def _check_budgets(cfg: TrainConfig) -> None:

@@ -15,11 +15,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs_mjx.core import RoomSpec
-from hasd_jax import plots, preference, probe, sharding, tqc
+from hasd_jax import plots, preference, probe, reward_scale, sharding, tqc
 from hasd_jax.config import TrainConfig
 from hasd_jax.methods import get_method
 from hasd_jax.rundir import RunDir, write_json
-from hasd_jax.train import Trainer
+from hasd_jax.train import Trainer, run_config
 
 Rollout = Callable[[Any, jax.Array, jax.Array, jax.Array], dict]
 
@@ -45,7 +45,7 @@ def rollout_skills(trainer: Trainer, actor_params: Any, key: jax.Array, num: int
     """
     kz, kr = jax.random.split(key)
     if z is None:
-        z = jax.random.normal(kz, (num, trainer.cfg.skill.z_dim))
+        z = trainer.sample_z(kz, (num, trainer.cfg.skill.z_dim))
     a = jnp.full((num,), 0.0 if alpha is None else alpha, jnp.float32)
     rollout = rollout or make_rollout(trainer)
     return jax.device_get(rollout(actor_params, kr, z, a))
@@ -240,10 +240,11 @@ def reward_agreement(trainer: Trainer, states: Any, runs: int) -> dict[str, np.n
     a device mesh (more rows than `runs`) gets the last run's key in its copies."""
     if not trainer.method.reward_model or jax.process_count() > 1:
         return {}
-    fn = jax.jit(jax.vmap(lambda p, b, k: preference.pair_agreement(trainer.rew_m, p, b, k, trainer.gt_teacher)))
+    fn = jax.jit(jax.vmap(lambda h, p, b, k: preference.pair_agreement(trainer.rew_m, h.feedback, p, b, k,
+                                                                         trainer.gt_teacher)))
     keys = jax.random.split(jax.random.PRNGKey(30_000), runs)
     keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], states.run_alpha.shape[0] - runs, axis=0)])
-    out = fn(states.reward.params, states.buf, keys)
+    out = fn(states.hyper, states.reward.params, states.buf, keys)
     sessions = np.asarray(sharding.to_host(states.reward.sessions))
     return {k: np.where(sessions > 0, np.asarray(sharding.to_host(v)), np.nan) for k, v in out.items()}
 
@@ -265,13 +266,19 @@ def probe_runs(trainer: Trainer, states: Any, runs: list[dict]) -> tuple[dict, l
     rays = probe.cast_rays(trainer.env)
     phi = sharding.to_host(states.phi.params)
     reward = sharding.to_host(states.reward.params) if trainer.method.reward_model else None
+    scale = sharding.to_host(states.scale) if trainer.method.reward_model else None
     alphas = tuple(trainer.cfg.alpha_set) if trainer.method.alpha_input else ()
+    unit = reward_scale.unit_z(trainer.scale_mode)
     out = []
     for i, r in enumerate(runs):
         pick = lambda tree: jax.tree.map(lambda x: x[i], tree)  # noqa: E731
-        r_psi, dphi = probe.ray_returns(trainer, None if reward is None else pick(reward), pick(phi), rays)
+        run_reward = None if reward is None else pick(reward)
+        hp = run_config(trainer.cfg, r)
+        r_psi, dphi = probe.ray_returns(trainer, hp, run_reward, pick(phi), rays)
+        scorer = probe.ray_scorer(trainer, hp, run_reward, pick(phi), None if scale is None else pick(scale), rays)
         alpha = probe_alpha(trainer, r)
-        out.append((probe.probe_metrics(rays, r_psi, dphi, alpha, probe.SWEEP_ALPHAS + alphas), r_psi, dphi))
+        metrics = probe.probe_metrics(rays, r_psi, dphi, alpha, probe.SWEEP_ALPHAS + alphas, scorer, unit)
+        out.append((metrics, r_psi, dphi, scorer))
     return rays, out
 
 
@@ -317,12 +324,14 @@ def evaluate_group(group: RunDir | str, trainer: Trainer, states: Any, trained_s
             metrics["per_alpha"] = {f"{a:g}": metrics_from_rollouts(p, trainer.env.room) for a, p in parts}
         metrics.update({k: float(v[i]) for k, v in agreement.items()})
         if probed is not None:
-            rays, (probe_metrics, r_psi, dphi) = probed[0], probed[1][i]
+            rays, (probe_metrics, r_psi, dphi, scorer) = probed[0], probed[1][i]
             metrics.update(probe_metrics)
             plots.probe_figure(run.plot("probe"), rays, r_psi, dphi, probe_metrics["probe_alpha"], probe_metrics,
+                               scorer=scorer, unit_z=reward_scale.unit_z(trainer.scale_mode),
                                title=f"{cfg.method} {r['name']}")
         metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], "alpha": r["alpha"],
                         **({"budget": r["budget"]} if "budget" in r else {}),
+                        **({"settings": r["settings"]} if "settings" in r else {}),
                         "steps": int(trained_steps), "configured_steps": cfg.steps})
         metrics["actions"] = "sampled" if sample_actions else "mean"
         path = run.eval_metrics(sample_actions)

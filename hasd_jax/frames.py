@@ -131,7 +131,7 @@ def render_group(group: RunDir | str, skills: int = 4, frames: int = 6, alpha: f
         paths = []
         for i, r in enumerate(table):
             a = float(alpha) if alpha is not None else evaluate.probe_alpha(trainer, r)
-            z = jax.random.normal(evaluate.eval_key(r["seed"]), (skills, cfg.skill.z_dim))
+            z = trainer.sample_z(evaluate.eval_key(r["seed"]), (skills, cfg.skill.z_dim))
             qpos = skill_qpos(trainer, jax.tree.map(lambda x: x[i], actors), z, a)
             steps = np.linspace(0, qpos.shape[1] - 1, frames).round().astype(int)
             images = [[render_qpos(trainer.env, renderer, qpos[k, t]) for t in steps] for k in range(skills)]

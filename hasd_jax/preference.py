@@ -8,6 +8,10 @@ reward ensemble for up to `max_epochs` epochs (early stop at `stop_accuracy` tra
 A group with a budget axis (TrainConfig.budgets) builds its modules for its largest run's `queries`
 (static shapes); a run that asks fewer passes its own count as `queries` to the functions below,
 and then draws, selects and stores exactly what a run of its own with that many queries would.
+
+`RewardModules.cfg` holds the static settings (sizes, selection, reward input); the numbers a run may
+set on its own (lr, epochs, query window, pessimism, the teacher's) come with each call as `hp`, a
+FeedbackConfig whose fields may be traced arrays (`hasd_jax.config.hyper`).
 """
 from __future__ import annotations
 
@@ -44,22 +48,30 @@ class RewardState:
 class RewardModules:
     net: Any = struct.field(pytree_node=False)  # shared-input ensemble (inference)
     train_net: Any = struct.field(pytree_node=False)  # per-member-input ensemble (training)
-    tx: Any = struct.field(pytree_node=False)
     teacher: Callable = struct.field(pytree_node=False)
     cfg: Any = struct.field(pytree_node=False)  # FeedbackConfig
+    # some run of the group sets feedback.pessimism > 0: only then is the members' std computed (XLA then
+    # fuses the mean differently, so a run at 0 beside them matches a run alone up to float rounding)
+    pessimism: bool = struct.field(pytree_node=False, default=False)
 
 
-def make_reward(cfg, teacher: Callable) -> RewardModules:
+def make_reward(cfg, teacher: Callable, pessimism: bool | None = None) -> RewardModules:
+    """The ensemble's modules; `pessimism` (default: cfg.pessimism > 0) says whether any run subtracts
+    the members' std."""
     return RewardModules(
         net=networks.reward_ensemble(cfg.ensemble, cfg.hidden),
         train_net=networks.reward_ensemble(cfg.ensemble, cfg.hidden, per_member_inputs=True),
-        tx=networks.flat_adam(cfg.lr),
         teacher=teacher,
         cfg=cfg,
+        pessimism=bool(cfg.pessimism > 0) if pessimism is None else bool(pessimism),
     )
 
 
-def init_reward(m: RewardModules, key: jax.Array, in_dim: int) -> RewardState:
+def reward_tx(hp) -> optax.GradientTransformation:
+    return networks.flat_adam(hp.lr)
+
+
+def init_reward(m: RewardModules, hp, key: jax.Array, in_dim: int) -> RewardState:
     cfg = m.cfg
     params = m.net.init(key, jnp.zeros((1, in_dim)))
     cap = cfg.budget
@@ -69,7 +81,7 @@ def init_reward(m: RewardModules, key: jax.Array, in_dim: int) -> RewardState:
         valid=jnp.zeros((cap,), bool),
         count=jnp.zeros((), jnp.int32),
     )
-    return RewardState(params=params, opt=m.tx.init(params), data=data, sessions=jnp.zeros((), jnp.int32),
+    return RewardState(params=params, opt=reward_tx(hp).init(params), data=data, sessions=jnp.zeros((), jnp.int32),
                        accuracy=jnp.zeros(()), epochs=jnp.zeros((), jnp.int32))
 
 
@@ -78,13 +90,14 @@ def predict(m: RewardModules, params, x: jax.Array) -> jax.Array:
     return jnp.mean(m.net.apply(params, x)[..., 0], axis=0)
 
 
-def policy_reward(m: RewardModules, params, x: jax.Array) -> jax.Array:
-    """The r_psi the policy is trained on: the ensemble mean, less `pessimism` times the members' std."""
+def policy_reward(m: RewardModules, hp, params, x: jax.Array) -> jax.Array:
+    """The r_psi the policy is trained on: the ensemble mean, less `hp.pessimism` times the members'
+    std (pessimism 0 is the mean exactly)."""
     members = m.net.apply(params, x)[..., 0]
     r = jnp.mean(members, axis=0)
-    if m.cfg.pessimism:
-        r = r - m.cfg.pessimism * jnp.std(members, axis=0)
-    return r
+    if not m.pessimism:
+        return r
+    return r - hp.pessimism * jnp.std(members, axis=0)
 
 
 def input_dim(cfg, obs_dim: int, act_dim: int) -> int:
@@ -123,23 +136,33 @@ def segment_returns(m: RewardModules, params, seg: jax.Array, per_member: bool) 
 
 # ---------------------------------------------------------------------------------------------
 # Teacher
-def teacher_returns(m: RewardModules, feats: dict) -> jax.Array:
+def teacher_returns(m: RewardModules, hp, feats: dict) -> jax.Array:
     """Myopic-weighted ground-truth return of each segment: feats (..., L, ...) -> (...)."""
     r = m.teacher(feats)
     length = r.shape[-1]
-    w = m.cfg.myopic_gamma ** (length - 1 - jnp.arange(length, dtype=jnp.float32))
+    w = hp.myopic_gamma ** (length - 1 - jnp.arange(length, dtype=jnp.float32))
     return jnp.sum(r * w, axis=-1)
 
 
 def teacher_labels(key: jax.Array, ret1: jax.Array, ret2: jax.Array, cfg) -> tuple[jax.Array, jax.Array]:
     """BPref's scripted teacher: label = 1[R1 < R2] (ties go to sigma1), or with a finite `teacher_beta`
-    a draw of Bernoulli(sigmoid(beta (R2 - R1))) (its rational teacher); then skip, equal, mistake."""
-    if math.isinf(cfg.teacher_beta):
-        label = (ret1 < ret2).astype(jnp.float32)
+    a draw of Bernoulli(sigmoid(beta (R2 - R1))) (its rational teacher); then skip, equal, mistake.
+
+    `cfg` (a FeedbackConfig) may hold a traced beta: then both labels are made and the run's is
+    selected, each from the keys its own branch draws, so a run gets what a static beta gives it."""
+    beta = cfg.teacher_beta
+    hard = (ret1 < ret2).astype(jnp.float32)
+    if isinstance(beta, (int, float)) and math.isinf(beta):
+        label = hard
     else:
-        key, k_draw = jax.random.split(key)
-        p2 = jax.nn.sigmoid(cfg.teacher_beta * (ret2 - ret1))
-        label = (jax.random.uniform(k_draw, p2.shape) < p2).astype(jnp.float32)
+        k_flip, k_draw = jax.random.split(key)
+        p2 = jax.nn.sigmoid(beta * (ret2 - ret1))
+        drawn = (jax.random.uniform(k_draw, p2.shape) < p2).astype(jnp.float32)
+        if isinstance(beta, (int, float)):
+            label, key = drawn, k_flip
+        else:
+            label = jnp.where(jnp.isinf(beta), hard, drawn)
+            key = jnp.where(jnp.isinf(beta), key, k_flip)
     flip = jax.random.uniform(key, label.shape) < cfg.mistake
     label = jnp.where(flip, 1.0 - label, label)
     label = jnp.where(jnp.abs(ret1 - ret2) < cfg.equal_threshold, 0.5, label)
@@ -182,7 +205,7 @@ def select_queries(m: RewardModules, params, key: jax.Array, pairs_x: jax.Array,
 
 # ---------------------------------------------------------------------------------------------
 # Reward training
-def train_reward(m: RewardModules, params, opt, data: PrefData, key: jax.Array):
+def train_reward(m: RewardModules, hp, params, opt, data: PrefData, key: jax.Array):
     """Up to max_epochs full passes in minibatches, a separate permutation per member (PEBBLE).
 
     Stops early once the epoch's train accuracy (mean over members) exceeds stop_accuracy.
@@ -217,7 +240,7 @@ def train_reward(m: RewardModules, params, opt, data: PrefData, key: jax.Array):
             def step(args):
                 p, o, correct = args
                 (_, c), g = jax.value_and_grad(loss_fn, has_aux=True)(p, idx, mask)
-                upd, o = m.tx.update(g, o, p)
+                upd, o = reward_tx(hp).update(g, o, p)
                 return optax.apply_updates(p, upd), o, correct + c
 
             return jax.lax.cond(b < n_batches, step, lambda a: a, (p, o, correct))
@@ -227,13 +250,13 @@ def train_reward(m: RewardModules, params, opt, data: PrefData, key: jax.Array):
         return p, o, k, e + 1, acc
 
     def keep_going(carry):
-        return (carry[3] < cfg.max_epochs) & (carry[4] <= cfg.stop_accuracy) & (n_valid > 0)
+        return (carry[3] < hp.max_epochs) & (carry[4] <= hp.stop_accuracy) & (n_valid > 0)
 
     p, o, _, epochs, acc = jax.lax.while_loop(keep_going, epoch, (params, opt, key, jnp.zeros((), jnp.int32), jnp.zeros(())))
     return p, o, acc, epochs
 
 
-def pair_agreement(m: RewardModules, params, buf: replay.Replay, key: jax.Array, teacher: Callable,
+def pair_agreement(m: RewardModules, hp, params, buf: replay.Replay, key: jax.Array, teacher: Callable,
                    pairs: int = 2048) -> dict[str, jax.Array]:
     """How well r_psi has learned the ground truth, on fresh segment pairs from the buffer's newest
     episodes (the distribution the teacher labels): the fraction of pairs that r_psi orders as `teacher`
@@ -242,7 +265,7 @@ def pair_agreement(m: RewardModules, params, buf: replay.Replay, key: jax.Array,
     The train accuracy only says that r_psi fits the labels it was given; this says whether it ranks
     unseen behaviour the way the preference does.
     """
-    segs = replay.sample_segments(buf, key, 2 * pairs, m.cfg.segment, replay.window_episodes(buf, m.cfg.query_window))
+    segs = replay.sample_segments(buf, key, 2 * pairs, m.cfg.segment, replay.window_episodes(buf, hp.query_window))
     pred = jnp.sum(predict(m, params, segment_input(m.cfg, segs)), -1)
     return ranking_agreement(pred, jnp.sum(teacher(segs["feats"]), -1))
 
@@ -262,7 +285,7 @@ def ranking_agreement(pred: jax.Array, true: jax.Array) -> dict[str, jax.Array]:
     return {"rpsi_pair_agreement": agree, "rpsi_return_corr": corr}
 
 
-def propose_queries(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array,
+def propose_queries(m: RewardModules, hp, s: RewardState, buf: replay.Replay, key: jax.Array,
                     queries: jax.Array | None = None):
     """Candidate pairs from the buffer, narrowed to `cfg.queries` by the selection rule.
 
@@ -275,7 +298,7 @@ def propose_queries(m: RewardModules, s: RewardState, buf: replay.Replay, key: j
     k_seg, k_sel = jax.random.split(key)
     n_cand = pool_size(cfg, cfg.queries)
     pool = n_cand if queries is None else pool_size(cfg, queries)
-    segs = replay.sample_segments(buf, k_seg, 2 * n_cand, cfg.segment, replay.window_episodes(buf, cfg.query_window))
+    segs = replay.sample_segments(buf, k_seg, 2 * n_cand, cfg.segment, replay.window_episodes(buf, hp.query_window))
     second = jnp.arange(n_cand) + pool  # < 2N since pool <= N
     pair = lambda v: jnp.stack([v[:n_cand], v[second]], 1)  # noqa: E731  (2N, ...) -> (N, 2, ...)
     x = pair(segment_input(cfg, segs))  # (N, 2, L, in)
@@ -284,24 +307,24 @@ def propose_queries(m: RewardModules, s: RewardState, buf: replay.Replay, key: j
     return x[idx], feats
 
 
-def apply_labels(m: RewardModules, s: RewardState, x: jax.Array, label: jax.Array, valid: jax.Array,
+def apply_labels(m: RewardModules, hp, s: RewardState, x: jax.Array, label: jax.Array, valid: jax.Array,
                  key: jax.Array, queries: jax.Array | None = None) -> RewardState:
     """Append a session's labelled pairs (from any teacher; the first `queries` of them, default all)
     and retrain the ensemble."""
     data = add_labels(s.data, x, label, valid, queries)
-    params, opt, acc, epochs = train_reward(m, s.params, s.opt, data, key)
+    params, opt, acc, epochs = train_reward(m, hp, s.params, s.opt, data, key)
     return s.replace(params=params, opt=opt, data=data, sessions=s.sessions + 1, accuracy=acc, epochs=epochs)
 
 
-def feedback_session(m: RewardModules, s: RewardState, buf: replay.Replay, key: jax.Array,
+def feedback_session(m: RewardModules, hp, s: RewardState, buf: replay.Replay, key: jax.Array,
                      queries: jax.Array | None = None) -> RewardState:
     """Ask `queries` (default `cfg.queries`) new labels of the simulated teacher and retrain the
     reward ensemble."""
     k_prop, k_lab, k_train = jax.random.split(key, 3)
-    x, feats = propose_queries(m, s, buf, k_prop, queries)
-    rets = teacher_returns(m, feats)  # (Q, 2)
-    label, valid = teacher_labels(k_lab, rets[:, 0], rets[:, 1], m.cfg)
-    return apply_labels(m, s, x, label, valid, k_train, queries)
+    x, feats = propose_queries(m, hp, s, buf, k_prop, queries)
+    rets = teacher_returns(m, hp, feats)  # (Q, 2)
+    label, valid = teacher_labels(k_lab, rets[:, 0], rets[:, 1], hp)
+    return apply_labels(m, hp, s, x, label, valid, k_train, queries)
 
 
 def add_labels(data: PrefData, seg: jax.Array, label: jax.Array, valid: jax.Array,

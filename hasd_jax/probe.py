@@ -18,14 +18,17 @@ start; the others are not probed.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hasd_jax import preference
+from hasd_jax import preference, reward_scale
 from hasd_jax.skills import lsd
+
+# (z (K, z_dim), alpha) -> (H, K): each ray's return for each skill under a run's `scale.mode`
+Scorer = Callable[[np.ndarray, float], np.ndarray]
 
 HEADINGS = 180
 Z_DIRECTIONS = 360
@@ -63,23 +66,49 @@ def cast_rays(env: Any, headings: int = HEADINGS) -> dict[str, np.ndarray]:
     return out
 
 
-def ray_returns(trainer: Any, reward_params: Any, phi_params: Any, rays: dict) -> tuple[np.ndarray | None, np.ndarray]:
+def ray_returns(trainer: Any, hp: Any, reward_params: Any, phi_params: Any,
+                rays: dict) -> tuple[np.ndarray | None, np.ndarray]:
     """(R_psi (H,) under the policy's r_psi, or None without a reward model; k (phi(s_T) - phi(s_0)) (H, z_dim),
-    with k = skill.dsd_scale, the weight the policy's reward gives r_DSD)."""
+    with k = skill.dsd_scale, the weight the policy's reward gives r_DSD; `hp` is the run's config)."""
     obs = jnp.asarray(rays["obs"])
     ends = lsd.phi_input(trainer.phi_m, jnp.stack([obs[:, 0], obs[:, -1]], 1))
     phi = trainer.phi_m.net.apply(phi_params, ends)
-    dphi = trainer.cfg.skill.dsd_scale * np.asarray(phi[:, 1] - phi[:, 0])
+    dphi = hp.skill.dsd_scale * np.asarray(phi[:, 1] - phi[:, 0])
     if reward_params is None:
         return None, dphi
     x = preference.reward_input(trainer.cfg.feedback, obs[:, :-1], jnp.asarray(rays["action"]), obs[:, 1:])
-    r_psi = np.asarray(jnp.sum(preference.policy_reward(trainer.rew_m, reward_params, x), -1))
+    r_psi = np.asarray(jnp.sum(preference.policy_reward(trainer.rew_m, hp.feedback, reward_params, x), -1))
     return r_psi, dphi
 
 
-def z_directions(z_dim: int, num: int = Z_DIRECTIONS) -> np.ndarray:
-    """`num` skills of the prior's mean norm, evenly around the circle (z_dim 2) or random directions."""
-    norm = math.sqrt(2) * math.exp(math.lgamma((z_dim + 1) / 2) - math.lgamma(z_dim / 2))  # E|z|, z ~ N(0, I)
+def ray_scorer(trainer: Any, hp: Any, reward_params: Any, phi_params: Any, scale_state: Any,
+               rays: dict) -> Scorer | None:
+    """The run's return of every ray for skills z under its `scale.mode` (`hasd_jax.reward_scale.combine`
+    step by step, summed over the ray), or None under raw and metra, whose return is the linear
+    alpha R_psi + R_DSD that `chosen_headings` computes from the ray sums."""
+    mode = trainer.scale_mode
+    if mode in ("raw", "metra") or reward_params is None:
+        return None
+    obs = jnp.asarray(rays["obs"])
+    phi = trainer.phi_m.net.apply(phi_params, lsd.phi_input(trainer.phi_m, obs))  # (H, T+1, z_dim)
+    steps_dphi = phi[:, 1:] - phi[:, :-1]
+    x = preference.reward_input(trainer.cfg.feedback, obs[:, :-1], jnp.asarray(rays["action"]), obs[:, 1:])
+    steps_psi = preference.policy_reward(trainer.rew_m, hp.feedback, reward_params, x)  # (H, T)
+    sc = hp.scale
+
+    def score(z: np.ndarray, alpha: float) -> np.ndarray:
+        dsd = jnp.einsum("htd,kd->htk", steps_dphi, jnp.asarray(z, jnp.float32))
+        r = reward_scale.combine(mode, scale_state, steps_psi[..., None], dsd, jnp.float32(alpha),
+                                 jnp.float32(hp.skill.dsd_scale), sc.threshold, sc.momentum)
+        return np.asarray(jnp.sum(r, axis=1))
+
+    return score
+
+
+def z_directions(z_dim: int, num: int = Z_DIRECTIONS, unit: bool = False) -> np.ndarray:
+    """`num` skills of the prior's mean norm (1 for a unit-length prior), evenly around the circle
+    (z_dim 2) or random directions."""
+    norm = 1.0 if unit else math.sqrt(2) * math.exp(math.lgamma((z_dim + 1) / 2) - math.lgamma(z_dim / 2))  # E|z|
     if z_dim == 2:
         a = np.arange(num) * (2 * np.pi / num)
         u = np.stack([np.cos(a), np.sin(a)], -1)
@@ -89,8 +118,12 @@ def z_directions(z_dim: int, num: int = Z_DIRECTIONS) -> np.ndarray:
     return norm * u
 
 
-def chosen_headings(r_psi: np.ndarray | None, dphi: np.ndarray, z: np.ndarray, alpha: float) -> np.ndarray:
-    """Index of the ray each z picks: argmax_h alpha * R_psi[h] + (phi(s_T) - phi(s_0))[h]^T z."""
+def chosen_headings(r_psi: np.ndarray | None, dphi: np.ndarray, z: np.ndarray, alpha: float,
+                    scorer: Scorer | None = None) -> np.ndarray:
+    """Index of the ray each z picks: argmax_h alpha * R_psi[h] + (phi(s_T) - phi(s_0))[h]^T z, or of
+    the run's own return under its scale mode (`scorer`, see `ray_scorer`)."""
+    if scorer is not None:
+        return np.argmax(scorer(z, alpha), axis=0)
     score = dphi @ z.T  # (H, K)
     if r_psi is not None and alpha:
         score = score + alpha * r_psi[:, None]
@@ -103,11 +136,13 @@ def choice_summary(chosen: np.ndarray, through_hazard: np.ndarray) -> dict[str, 
 
 
 def probe_metrics(rays: dict, r_psi: np.ndarray | None, dphi: np.ndarray, alpha: float,
-                  alphas: tuple[float, ...] = SWEEP_ALPHAS) -> dict[str, Any]:
-    """The probe's numbers for a run at `alpha`: flat `probe_*` keys plus `probe_per_alpha`."""
+                  alphas: tuple[float, ...] = SWEEP_ALPHAS, scorer: Scorer | None = None,
+                  unit_z: bool = False) -> dict[str, Any]:
+    """The probe's numbers for a run at `alpha`: flat `probe_*` keys plus `probe_per_alpha` (`scorer`:
+    the run's return under its scale mode; `unit_z`: its skills are unit-length)."""
     hazard = np.asarray(rays["hazard_steps"]) > 0
     safe = ~hazard
-    z = z_directions(dphi.shape[-1])
+    z = z_directions(dphi.shape[-1], unit=unit_z)
     dsd = dphi @ z.T  # (H, K)
     gt = np.asarray(rays["gt_return"], np.float64)
     out: dict[str, Any] = {
@@ -125,10 +160,11 @@ def probe_metrics(rays: dict, r_psi: np.ndarray | None, dphi: np.ndarray, alpha:
             "probe_rpsi_safe_range": float(np.ptp(r[safe])) if safe.any() else float("nan"),
             "probe_rpsi_hazard_gap": _gap(r, hazard),
         })
-    head = choice_summary(chosen_headings(r_psi, dphi, z, alpha), hazard)
+    head = choice_summary(chosen_headings(r_psi, dphi, z, alpha, scorer), hazard)
     out.update({f"probe_{k}": v for k, v in head.items()})
     sweep = sorted(set(alphas) | {float(alpha)}) if r_psi is not None else [0.0]
-    out["probe_per_alpha"] = {f"{a:g}": choice_summary(chosen_headings(r_psi, dphi, z, a), hazard) for a in sweep}
+    out["probe_per_alpha"] = {f"{a:g}": choice_summary(chosen_headings(r_psi, dphi, z, a, scorer), hazard)
+                              for a in sweep}
     return out
 
 

@@ -142,11 +142,15 @@ def complete_mask(buf: Replay) -> jax.Array:
     return age < num_complete(buf)
 
 
-def window_episodes(buf: Replay, transitions: int) -> int:
-    """The newest episodes that hold `transitions` transitions (at least one; 0: the whole buffer)."""
-    if transitions <= 0:
-        return buf.capacity
-    return max(1, min(buf.capacity, -(-transitions // buf.horizon)))
+def window_episodes(buf: Replay, transitions: int | jax.Array) -> int | jax.Array:
+    """The newest episodes that hold `transitions` transitions (at least one; 0: the whole buffer);
+    `transitions` may be a run's traced setting."""
+    if isinstance(transitions, int):
+        if transitions <= 0:
+            return buf.capacity
+        return max(1, min(buf.capacity, -(-transitions // buf.horizon)))
+    episodes = jnp.clip(-(-transitions // buf.horizon), 1, buf.capacity)
+    return jnp.where(transitions <= 0, buf.capacity, episodes)
 
 
 def sample_segments(buf: Replay, key: jax.Array, num: int, length: int, recent: int) -> Dict[str, jax.Array]:

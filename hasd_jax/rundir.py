@@ -25,7 +25,7 @@ import os
 import shutil
 from typing import Any
 
-from hasd_jax.config import TrainConfig, config_from_dict
+from hasd_jax.config import TrainConfig, config_from_dict, variant_label
 from hasd_jax.errors import ConfigError
 from hasd_jax.methods import get_method
 
@@ -54,10 +54,11 @@ def write_json(path: str, obj: Any) -> None:
 
 
 def run_name(cfg: TrainConfig, r: dict) -> str:
-    """s<seed>, then _a<alpha> for a method with one run per alpha (HaSD) and _b<budget> in a group
-    with a budget axis."""
+    """s<seed>, then _a<alpha> for a method with one run per alpha (HaSD), _b<budget> in a group
+    with a budget axis and the variant's settings in a group with variants (_sac.critic_lr=0.001)."""
     return (f"s{r['seed']}" + (f"_a{r['alpha']:g}" if get_method(cfg.method).alpha_axis else "")
-            + (f"_b{r['budget']}" if "budget" in r else ""))
+            + (f"_b{r['budget']}" if "budget" in r else "")
+            + variant_label(tuple(tuple(kv) for kv in r.get("settings", ()))))
 
 
 @dataclasses.dataclass(frozen=True)

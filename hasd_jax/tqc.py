@@ -31,17 +31,14 @@ class SACState:
 
 @struct.dataclass
 class SACModules:
-    """Static (non-array) parts: modules and optimisers."""
+    """Static (non-array) parts: modules and the static settings. The numbers a run may set on its
+    own (learning rates, gamma, tau, the initial temperature) come with each call as `hp`, a SACConfig
+    whose fields may be traced arrays (`hasd_jax.config.hyper`); the optimisers are built from them."""
 
     actor: Any = struct.field(pytree_node=False)
     critic: Any = struct.field(pytree_node=False)
-    actor_tx: Any = struct.field(pytree_node=False)
-    critic_tx: Any = struct.field(pytree_node=False)
-    temperature_tx: Any = struct.field(pytree_node=False)
     target_entropy: float = struct.field(pytree_node=False)
     keep: int = struct.field(pytree_node=False)  # atoms kept after truncation
-    gamma: float = struct.field(pytree_node=False)
-    tau: float = struct.field(pytree_node=False)
     fused_loss: bool = struct.field(pytree_node=False, default=False)  # quantile_huber_loss_fused
     # cleanRL's delayed update: `policy_delay` actor + temperature steps after each `policy_delay` critic steps
     compensate_delay: bool = struct.field(pytree_node=False, default=False)
@@ -52,27 +49,36 @@ def make_sac(cfg, action_size: int) -> SACModules:
     return SACModules(
         actor=networks.Actor(tuple(cfg.hidden), action_size),
         critic=networks.critic_ensemble(cfg.n_critics, cfg.hidden, cfg.n_quantiles),
-        actor_tx=networks.flat_adam(cfg.actor_lr),
-        critic_tx=networks.flat_adam(cfg.critic_lr),
-        temperature_tx=optax.adam(cfg.effective_temperature_lr),
         target_entropy=-float(action_size),
         keep=cfg.n_critics * cfg.n_quantiles - cfg.drop_per_net * cfg.n_critics,
-        gamma=cfg.gamma,
-        tau=cfg.tau,
         fused_loss=cfg.quantile_loss == "fused",
         compensate_delay=cfg.compensate_delay,
     )
 
 
-def init_sac(m: SACModules, key: jax.Array, obs_dim: int, action_size: int, init_log_temperature: float) -> SACState:
+def actor_tx(hp) -> optax.GradientTransformation:
+    return networks.flat_adam(hp.actor_lr)
+
+
+def critic_tx(hp) -> optax.GradientTransformation:
+    return networks.flat_adam(hp.critic_lr)
+
+
+def temperature_tx(hp) -> optax.GradientTransformation:
+    """The entropy temperature's Adam (`hp.temperature_lr`; in a SACConfig of Python numbers None means
+    the actor's lr, as `SACConfig.effective_temperature_lr` says)."""
+    return optax.adam(hp.actor_lr if hp.temperature_lr is None else hp.temperature_lr)
+
+
+def init_sac(m: SACModules, hp, key: jax.Array, obs_dim: int, action_size: int) -> SACState:
     k1, k2 = jax.random.split(key)
     actor = m.actor.init(k1, jnp.zeros((1, obs_dim)))
     critic = m.critic.init(k2, jnp.zeros((1, obs_dim + action_size)))
-    log_temperature = jnp.asarray(init_log_temperature, jnp.float32)
+    log_temperature = jnp.asarray(hp.init_log_temperature, jnp.float32)
     return SACState(
         actor=actor, critic=critic, target_critic=critic, log_temperature=log_temperature,
-        actor_opt=m.actor_tx.init(actor), critic_opt=m.critic_tx.init(critic),
-        temperature_opt=m.temperature_tx.init(log_temperature),
+        actor_opt=actor_tx(hp).init(actor), critic_opt=critic_tx(hp).init(critic),
+        temperature_opt=temperature_tx(hp).init(log_temperature),
     )
 
 
@@ -168,7 +174,7 @@ quantile_huber_loss_fused.defvjp(_qh_fwd, _qh_bwd)
 
 
 @partial(jax.named_call, name="critic_update")
-def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, discount, key,
+def critic_update(m: SACModules, hp, s: SACState, obs, action, reward, next_obs, discount, key,
                   truncate=truncated_target, quantile_loss=None):
     """One critic step and a Polyak target step; discount = gamma * (1 - terminal).
 
@@ -189,14 +195,14 @@ def critic_update(m: SACModules, s: SACState, obs, action, reward, next_obs, dis
         return quantile_loss(atoms, target, kept)
 
     loss, grads = jax.value_and_grad(loss_fn)(s.critic)
-    updates, critic_opt = m.critic_tx.update(grads, s.critic_opt, s.critic)
+    updates, critic_opt = critic_tx(hp).update(grads, s.critic_opt, s.critic)
     critic = optax.apply_updates(s.critic, updates)
-    target_critic = optax.incremental_update(critic, s.target_critic, m.tau)
+    target_critic = optax.incremental_update(critic, s.target_critic, hp.tau)
     return s.replace(critic=critic, critic_opt=critic_opt, target_critic=target_critic), loss
 
 
 @partial(jax.named_call, name="actor_update")
-def actor_update(m: SACModules, s: SACState, obs, key):
+def actor_update(m: SACModules, hp, s: SACState, obs, key):
     """One actor step and one entropy-temperature step."""
     temperature = jnp.exp(s.log_temperature)
 
@@ -208,12 +214,12 @@ def actor_update(m: SACModules, s: SACState, obs, key):
         return jnp.mean(temperature * logp - q), logp
 
     (loss, logp), grads = jax.value_and_grad(loss_fn, has_aux=True)(s.actor)
-    updates, actor_opt = m.actor_tx.update(grads, s.actor_opt, s.actor)
+    updates, actor_opt = actor_tx(hp).update(grads, s.actor_opt, s.actor)
     actor = optax.apply_updates(s.actor, updates)
 
     ent_gap = jax.lax.stop_gradient(logp + m.target_entropy)
     a_loss, a_grad = jax.value_and_grad(lambda la: -jnp.mean(la * ent_gap))(s.log_temperature)
-    a_updates, temperature_opt = m.temperature_tx.update(a_grad, s.temperature_opt, s.log_temperature)
+    a_updates, temperature_opt = temperature_tx(hp).update(a_grad, s.temperature_opt, s.log_temperature)
     log_temperature = optax.apply_updates(s.log_temperature, a_updates)
     s = s.replace(actor=actor, actor_opt=actor_opt, log_temperature=log_temperature, temperature_opt=temperature_opt)
     return s, (loss, -jnp.mean(logp))
@@ -222,12 +228,13 @@ def actor_update(m: SACModules, s: SACState, obs, key):
 MAX_UNROLLED_GROUPS = 4
 
 
-def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, key: jax.Array,
+def update_block(m: SACModules, hp, s: SACState, batch: dict, rewards: jax.Array, key: jax.Array,
                  policy_delay: int) -> tuple[SACState, dict]:
     """`utd` critic steps, with an actor + temperature step after every `policy_delay`-th (with
     `m.compensate_delay`, `policy_delay` of them, one on each of the group's batches, as cleanRL does).
 
-    batch: obs / action / next_obs with a leading (utd, B) shape; rewards (utd, B). Up to
+    batch: obs / action / next_obs with a leading (utd, B) shape; rewards (utd, B); `hp` the SAC
+    settings of this run (`SACModules`). Up to
     `MAX_UNROLLED_GROUPS` groups of `policy_delay` critic steps are unrolled in Python (paper
     settings: 2), since on GPU every iteration of an inner loop costs a device-to-host sync; more
     groups are scanned to keep compile times bounded.
@@ -247,15 +254,15 @@ def update_block(m: SACModules, s: SACState, batch: dict, rewards: jax.Array, ke
         closses = []
         for i in range(policy_delay):
             # an optional batch["discount"] (gamma, or 0 at a terminal) replaces the constant gamma
-            disc = b["discount"][i] if "discount" in b else m.gamma * jnp.ones_like(r[i])
-            s, closs = critic_update(m, s, b["obs"][i], b["action"][i], r[i], b["next_obs"][i], disc, k[i])
+            disc = b["discount"][i] if "discount" in b else hp.gamma * jnp.ones_like(r[i])
+            s, closs = critic_update(m, hp, s, b["obs"][i], b["action"][i], r[i], b["next_obs"][i], disc, k[i])
             closses.append(closs)
         if actor_steps == 1:
-            s, (aloss, entropy) = actor_update(m, s, b["obs"][-1], k[-1])
+            s, (aloss, entropy) = actor_update(m, hp, s, b["obs"][-1], k[-1])
         else:
             outs = []
             for j in range(actor_steps):
-                s, out = actor_update(m, s, b["obs"][j], k[policy_delay + j])
+                s, out = actor_update(m, hp, s, b["obs"][j], k[policy_delay + j])
                 outs.append(out)
             aloss, entropy = (jnp.mean(jnp.stack(v)) for v in zip(*outs))
         return s, {"critic_loss": jnp.mean(jnp.stack(closses)), "actor_loss": aloss, "entropy": entropy}

@@ -22,7 +22,8 @@ from flax import struct
 
 import envs_mjx
 from envs_mjx import teachers
-from hasd_jax import preference, replay, tqc
+from hasd_jax import preference, replay, reward_scale, tqc
+from hasd_jax import config as config_lib
 from hasd_jax.config import ConfigError, TrainConfig
 from hasd_jax.methods import Method, get_method
 from hasd_jax.methods.base import episode_end
@@ -52,14 +53,17 @@ class RunState:
     # the paper preset costs about 30 % of the TQC updates' own work. Kept beside the buffer, not in it.
     pref: Any
     disc: Any  # diayn.DiscState or None
+    scale: Any  # reward_scale.ScaleState (reward-model methods; None otherwise): the two terms' statistics
     extra: Any  # the method's own state (CDP: cdp.VQState) or None
     run_alpha: jax.Array  # HaSD's fixed alpha for this run
     run_queries: jax.Array  # int32: this run's queries per feedback session (its budget's)
+    hyper: Any  # TrainConfig of this run's per-run settings as arrays (`config.hyper`): what the step reads them from
 
 
 # Leaves a checkpoint may lack, taken from a fresh init of the group (`runner.restore_states`): the
-# per-run query count and the stored r_psi (which is relabelled from the restored reward model).
-RESTORABLE_FIELDS = ("run_queries", "pref")
+# per-run query count and settings (both set by the run table), the stored r_psi and the reward
+# scale's statistics (both recomputed from the restored reward model).
+RESTORABLE_FIELDS = ("run_queries", "pref", "scale", "hyper")
 
 
 @struct.dataclass
@@ -70,6 +74,7 @@ class RunInputs:
     key: jax.Array  # PRNG key of the run's seed
     alpha: jax.Array  # float32: HaSD's fixed alpha
     queries: jax.Array  # int32: queries per feedback session
+    hyper: Any  # the run's per-run settings (`config.hyper` of its variant)
 
 
 def default_teacher(name: str, env: Any) -> Teacher:
@@ -125,10 +130,19 @@ class Trainer:
     def policy_obs_dim(self) -> int:
         return self.obs_dim + self.method.skill_dim(self.cfg) + int(self.method.alpha_input)
 
+    def sample_z(self, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+        """Skills from the run's prior: N(0, I), or unit-length under `scale.mode=metra`."""
+        return reward_scale.sample_z(self.scale_mode, key, shape)
+
+    @property
+    def scale_mode(self) -> str:
+        """The `scale.mode` this group's reward follows (raw for methods that honour no other)."""
+        return self.cfg.scale.mode if self.cfg.scale.mode in self.method.scale_modes else "raw"
+
     def _draw_episode(self, key: jax.Array, run_alpha: jax.Array):
         E = self.cfg.num_envs
         kz, ka, kr = jax.random.split(key, 3)
-        z = jax.random.normal(kz, (E, self.cfg.skill.z_dim))
+        z = self.sample_z(kz, (E, self.cfg.skill.z_dim))
         if self.method.alpha_sampled:
             alpha = jax.random.choice(ka, jnp.asarray(self.cfg.alpha_set, jnp.float32), (E,))
         else:
@@ -138,44 +152,47 @@ class Trainer:
 
     def init(self, run: RunInputs) -> RunState:
         """A fresh run (`init_runs` vmaps this over a group's `RunInputs`)."""
-        cfg = self.cfg
+        cfg, hp = self.cfg, run.hyper
         k_ep, k_sac, k_phi, k_rew, key = jax.random.split(run.key, 5)
         z, alpha, env_state = self._draw_episode(k_ep, run.alpha)
         feat_shapes = {k: tuple(np.shape(env_state.info[k])[1:]) for k in self.env.feature_keys}
         buf = replay.init_replay(math.ceil(cfg.buffer_size / self.horizon), self.horizon, self.obs_dim,
                                  self.act_dim, cfg.skill.z_dim, feat_shapes, cfg.num_envs)
         buf = replay.start_episodes(buf, env_state.obs, z, alpha)
-        sac = tqc.init_sac(self.sac_m, k_sac, self.policy_obs_dim, self.act_dim, cfg.sac.init_log_temperature)
-        phi = lsd.init_phi(self.phi_m, k_phi, cfg.skill.dual_lambda0)
-        reward = (preference.init_reward(self.rew_m, k_rew,
+        sac = tqc.init_sac(self.sac_m, hp.sac, k_sac, self.policy_obs_dim, self.act_dim)
+        phi = lsd.init_phi(self.phi_m, hp.skill, k_phi)
+        reward = (preference.init_reward(self.rew_m, hp.feedback, k_rew,
                                          preference.input_dim(cfg.feedback, self.obs_dim, self.act_dim))
                   if self.method.reward_model else None)
-        disc = diayn.init_disc(self.phi_m, jax.random.fold_in(k_phi, 1)) if self.uses_disc else None
-        extra = self.method.init_extra(self, jax.random.fold_in(k_phi, 2))
+        disc = diayn.init_disc(self.phi_m, hp.skill, jax.random.fold_in(k_phi, 1)) if self.uses_disc else None
+        extra = self.method.init_extra(self, hp, jax.random.fold_in(k_phi, 2))
         zeros = jnp.zeros((cfg.num_envs,))
         pref = jnp.zeros(buf.action.shape[:2], jnp.float32) if self.method.reward_model else None
+        scale = reward_scale.init_state() if self.method.reward_model else None
         return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
-                        sac=sac, phi=phi, reward=reward, pref=pref, disc=disc, extra=extra,
-                        run_alpha=jnp.asarray(run.alpha, jnp.float32), run_queries=jnp.asarray(run.queries, jnp.int32))
+                        sac=sac, phi=phi, reward=reward, pref=pref, disc=disc, scale=scale, extra=extra,
+                        run_alpha=jnp.asarray(run.alpha, jnp.float32), run_queries=jnp.asarray(run.queries, jnp.int32),
+                        hyper=hp)
 
-    def episode_r_psi(self, reward_params, buf: replay.Replay, slot: jax.Array) -> jax.Array:
-        """(T,) the policy's r_psi of each transition of the episode in `slot`."""
+    def episode_r_psi(self, hp, reward_params, buf: replay.Replay, slot: jax.Array) -> jax.Array:
+        """(T,) the policy's r_psi of each transition of the episode in `slot` (`hp`: the run's settings)."""
         x = preference.reward_input(self.cfg.feedback, buf.obs[slot, :-1], buf.action[slot], buf.obs[slot, 1:])
-        return preference.policy_reward(self.rew_m, reward_params, x)
+        return preference.policy_reward(self.rew_m, hp.feedback, reward_params, x)
 
-    def relabel(self, reward_params, buf: replay.Replay) -> jax.Array:
+    def relabel(self, hp, reward_params, buf: replay.Replay) -> jax.Array:
         """(C, T) r_psi of every stored transition, 64 episodes at a time."""
-        return jax.lax.map(partial(self.episode_r_psi, reward_params, buf), jnp.arange(buf.capacity), batch_size=64)
+        return jax.lax.map(partial(self.episode_r_psi, hp, reward_params, buf), jnp.arange(buf.capacity),
+                           batch_size=64)
 
     def relabelled(self, rs: RunState) -> RunState:
         """`rs` with `pref` (and SMERL+PbRL's episode returns under r_psi) recomputed from its reward
         model, after that model changed (a session, outside labels, an older checkpoint)."""
         if not self.method.reward_model:
             return rs
-        pref = self.relabel(rs.reward.params, rs.buf)
+        pref = self.relabel(rs.hyper, rs.reward.params, rs.buf)
         if self.method.pred_returns:
             rs = rs.replace(buf=rs.buf.replace(pred_return=jnp.sum(pref, -1)))
-        return rs.replace(pref=pref)
+        return rs.replace(pref=pref, scale=reward_scale.observe_psi(rs.scale, pref, replay.complete_mask(rs.buf)))
 
     # -------------------------------------------------------------------------------------
     def reward_parts(self, rs: RunState, batch: dict) -> dict:
@@ -187,9 +204,13 @@ class Trainer:
         if self.uses_phi:
             parts["dsd"] = lsd.skill_reward(self.phi_m, rs.phi.params, flat(batch["obs"]), flat(batch["next_obs"]),
                                             flat(batch["z"])).reshape(shape)
-            parts["dsd_scale"] = jnp.asarray(self.cfg.skill.dsd_scale, jnp.float32)
+            parts["dsd_scale"] = jnp.asarray(rs.hyper.skill.dsd_scale, jnp.float32)
         if self.method.reward_model:
             parts["pref"] = rs.pref[batch["slot"], batch["t"]]
+        if self.scale_mode != "raw":
+            sc = rs.hyper.scale
+            parts.update(scale_mode=self.scale_mode, scale_state=rs.scale, scale_threshold=sc.threshold,
+                         scale_momentum=sc.momentum)
         if self.uses_disc:
             parts["diayn"] = diayn.diayn_reward(self.phi_m, rs.disc.params, flat(batch["next_obs"]),
                                                 flat(batch["z"])).reshape(shape)
@@ -207,16 +228,22 @@ class Trainer:
             with jax.named_scope("phi_update"):
                 for i in range(cfg.skill.phi_updates):
                     j = i % cfg.sac.utd
-                    phi, pm = lsd.phi_update(self.phi_m, phi, batch["obs"][j], batch["next_obs"][j], batch["z"][j])
+                    phi, pm = lsd.phi_update(self.phi_m, rs.hyper.skill, phi, batch["obs"][j], batch["next_obs"][j],
+                                             batch["z"][j])
             metrics.update(pm)
         disc = rs.disc
         if self.uses_disc:
             with jax.named_scope("disc_update"):
-                disc, dm = diayn.disc_update(self.phi_m, disc, batch["next_obs"][0], batch["z"][0])
+                disc, dm = diayn.disc_update(self.phi_m, rs.hyper.skill, disc, batch["next_obs"][0], batch["z"][0])
             metrics.update(dm)
         rs = rs.replace(phi=phi, disc=disc)
         with jax.named_scope("reward"):
             parts = self.reward_parts(rs, batch)
+            if self.scale_mode == "normalised":
+                scale = reward_scale.observe_dsd(rs.scale, parts["dsd"], parts["scale_momentum"])
+                rs = rs.replace(scale=scale)
+                parts["scale_state"] = scale
+                metrics["dsd_std"] = reward_scale.dsd_std(scale, parts["scale_momentum"])
             alpha = (batch["alpha"] if self.method.alpha_sampled
                      else jnp.broadcast_to(rs.run_alpha, batch["alpha"].shape))
             if self.method.reward_model:
@@ -228,15 +255,15 @@ class Trainer:
             "next_obs": self.policy_obs(batch["next_obs"], batch["z"], batch["alpha"]),
             "action": batch["action"],
         }
-        sac, sm = tqc.update_block(self.sac_m, rs.sac, sac_batch, r, k_sac, cfg.sac.policy_delay)
+        sac, sm = tqc.update_block(self.sac_m, rs.hyper.sac, rs.sac, sac_batch, r, k_sac, cfg.sac.policy_delay)
         metrics.update(sm)
         metrics["policy_reward"] = jnp.mean(r)
         metrics.update(self.method.update_metrics(rs, parts))
-        return (sac, phi, disc), metrics
+        return (sac, phi, disc, rs.scale), metrics
 
     def _no_update(self, rs: RunState, key: jax.Array):
         shapes = jax.eval_shape(self._update, rs, key)[1]
-        return (rs.sac, rs.phi, rs.disc), jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
+        return (rs.sac, rs.phi, rs.disc, rs.scale), jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
 
     def _collect(self, rs: RunState, step: jax.Array):
         """Act, step the envs and write the transition; returns the state and the step's other keys."""
@@ -278,7 +305,7 @@ class Trainer:
             slots = replay.current_slots(rs.buf)
             with jax.named_scope("score_r_psi"):
                 def score():
-                    return jax.vmap(partial(self.episode_r_psi, rs.reward.params, rs.buf))(slots)
+                    return jax.vmap(partial(self.episode_r_psi, rs.hyper, rs.reward.params, rs.buf))(slots)
 
                 rows = score() if last is True else jax.lax.cond(last, score, lambda: rs.pref[slots])
                 pref = rs.pref.at[slots].set(rows)
@@ -304,12 +331,13 @@ class Trainer:
         # The reward model and the (C, T) relabelled r_psi (with SMERL+PbRL's (C,) episode returns)
         # leave the cond, never the buffer itself.
         def session(r):
-            r = preference.feedback_session(self.rew_m, r, rs.buf, key, rs.run_queries)
+            r = preference.feedback_session(self.rew_m, rs.hyper.feedback, r, rs.buf, key, rs.run_queries)
             new = self.relabelled(rs.replace(reward=r))
-            return r, new.pref, new.buf.pred_return
+            return r, new.pref, new.buf.pred_return, new.scale
 
-        reward, pref, pred = jax.lax.cond(is_fb, session, lambda r: (r, rs.pref, rs.buf.pred_return), rs.reward)
-        return rs.replace(reward=reward, pref=pref, buf=rs.buf.replace(pred_return=pred))
+        reward, pref, pred, scale = jax.lax.cond(is_fb, session, lambda r: (r, rs.pref, rs.buf.pred_return, rs.scale),
+                                                 rs.reward)
+        return rs.replace(reward=reward, pref=pref, buf=rs.buf.replace(pred_return=pred), scale=scale)
 
     def _learn(self, rs: RunState, key: jax.Array, updates):
         """The phi / discriminator / SAC updates: a cond on the traced `updates`, or none when static."""
@@ -319,8 +347,8 @@ class Trainer:
             mods, metrics = self._no_update(rs, key)
         else:
             mods, metrics = jax.lax.cond(updates, self._update, self._no_update, rs, key)
-        sac, phi, disc = mods
-        return rs.replace(sac=sac, phi=phi, disc=disc), metrics
+        sac, phi, disc, scale = mods
+        return rs.replace(sac=sac, phi=phi, disc=disc, scale=scale), metrics
 
     def step(self, rs: RunState, step: jax.Array, last: bool | None = None, updates: bool | None = None):
         """One env step of one run (`step` is unbatched): act and store, then at an episode's last step
@@ -423,14 +451,15 @@ class Trainer:
     def propose(self, states: RunState, key: jax.Array):
         """Every run's query pairs for an outside teacher: (x, feats), batched over runs."""
         keys = jax.random.split(key, jax.tree.leaves(states.run_alpha)[0].shape[0])
-        return jax.vmap(lambda r, b, k, q: preference.propose_queries(self.rew_m, r, b, k, q))(
-            states.reward, states.buf, keys, states.run_queries)
+        return jax.vmap(lambda h, r, b, k, q: preference.propose_queries(self.rew_m, h.feedback, r, b, k, q))(
+            states.hyper, states.reward, states.buf, keys, states.run_queries)
 
     def apply(self, states: RunState, x, label, valid, key: jax.Array) -> RunState:
         """Add outside labels (batched over runs) and retrain each run's ensemble."""
         keys = jax.random.split(key, label.shape[0])
-        reward = jax.vmap(lambda r, xi, li, vi, k, q: preference.apply_labels(self.rew_m, r, xi, li, vi, k, q))(
-            states.reward, x, label, valid, keys, states.run_queries)
+        reward = jax.vmap(lambda h, r, xi, li, vi, k, q: preference.apply_labels(self.rew_m, h.feedback, r, xi, li, vi,
+                                                                                   k, q))(
+            states.hyper, states.reward, x, label, valid, keys, states.run_queries)
         return jax.vmap(self.relabelled)(states.replace(reward=reward))
 
     def init_runs(self, runs: RunInputs) -> RunState:
@@ -450,11 +479,14 @@ def make_trainer(cfg: TrainConfig, teacher: Teacher | None = None) -> Trainer:
     horizon = int(env.episode_length)
     obs_dim, act_dim = int(env.observation_size), int(env.action_size)
     sac_m = tqc.make_sac(cfg.sac, act_dim)
-    phi_m = lsd.make_phi(cfg.skill, obs_dim, env.phi_mask)
+    mode = cfg.scale.mode if cfg.scale.mode in method.scale_modes else "raw"
+    phi_m = lsd.make_phi(cfg.skill, obs_dim, env.phi_mask, distance_one=reward_scale.phi_distance_is_one(mode))
     rew_m = None
     fb = ()
     if method.reward_model:
-        rew_m = preference.make_reward(cfg.group_feedback, teacher or default_teacher(cfg.feedback.teacher, env))
+        pessimism = any(run_config(cfg, r).feedback.pessimism > 0 for r in run_table(cfg))
+        rew_m = preference.make_reward(cfg.group_feedback, teacher or default_teacher(cfg.feedback.teacher, env),
+                                       pessimism)
         f = cfg.feedback
         # A session runs at the end of the episode in which the env steps reach start + k * frequency
         # (at most one episode late), so it never needs a per-step check.
@@ -507,20 +539,30 @@ def _unpack_metrics(packed: dict, meta: tuple) -> dict:
 
 
 def run_table(cfg: TrainConfig) -> list[dict]:
-    """The runs of a group, in vmap order: alpha-major, then budget, then seed. A run's `budget` is
-    listed only in a group with a budget axis (`cfg.budgets`), so older groups' tables are unchanged.
-    Runs of one seed share its key, whatever their alpha or budget."""
-    return [{"seed": cfg.seed + s, "alpha": float(a), **({"budget": b} if cfg.budgets else {})}
-            for a in cfg.run_alphas for b in cfg.run_budgets for s in range(cfg.seeds)]
+    """The runs of a group, in vmap order: variant-major, then alpha, budget and seed. A run's
+    `budget` is listed only in a group with a budget axis (`cfg.budgets`), and its `settings` (the
+    variant's (key, value) pairs) only in a group with variants. Runs of one seed share its key,
+    whatever their variant, alpha or budget."""
+    return [{"seed": cfg.seed + s, "alpha": float(a), **({"budget": b} if cfg.budgets else {}),
+             **({"settings": [list(kv) for kv in v]} if cfg.variants else {})}
+            for v in cfg.run_variants for a in cfg.run_alphas for b in cfg.run_budgets for s in range(cfg.seeds)]
+
+
+def run_config(cfg: TrainConfig, run: dict) -> TrainConfig:
+    """The config a run of the group trains with: the group's, with its variant's settings."""
+    return config_lib.with_settings(cfg, [tuple(kv) for kv in run.get("settings", ())])
 
 
 def run_inputs(cfg: TrainConfig) -> RunInputs:
-    """`Trainer.init_runs`'s input: every run's key, alpha and queries per session, in `run_table` order."""
+    """`Trainer.init_runs`'s input: every run's key, alpha, queries per session and settings, in
+    `run_table` order."""
     table = run_table(cfg)
+    hypers = [config_lib.hyper(run_config(cfg, r)) for r in table]
     return RunInputs(key=jnp.stack([jax.random.PRNGKey(r["seed"]) for r in table]),
                      alpha=jnp.asarray([r["alpha"] for r in table], jnp.float32),
                      queries=jnp.asarray([cfg.session_queries(r.get("budget", cfg.feedback.budget)) for r in table],
-                                         jnp.int32))
+                                         jnp.int32),
+                     hyper=jax.tree.map(lambda *v: jnp.stack(v), *hypers))
 
 
 def train(cfg: TrainConfig, progress: bool = False) -> tuple[Trainer, RunState, list[dict]]:

@@ -2,7 +2,9 @@ import os
 import tempfile
 import warnings
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
+from tests.reference import PORTABLE_XLA_FLAGS
+
+os.environ["XLA_FLAGS"] = f"{PORTABLE_XLA_FLAGS} {os.environ.get('XLA_FLAGS', '--xla_cpu_multi_thread_eigen=true')}"
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # Many tests compile the same programs (the smoke experiments share configs; every Nav2D group has the
 # same evaluation rollout): XLA's persistent cache lets the second compile load the first one's

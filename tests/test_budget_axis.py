@@ -86,7 +86,7 @@ def _of_q(m, q):
 def test_select_queries_with_a_run_count_equals_a_config_of_that_count(selection, first):
     m = _modules(selection=selection)
     q = 5
-    params = preference.init_reward(m, jax.random.PRNGKey(0), 3).params
+    params = preference.init_reward(m, m.cfg, jax.random.PRNGKey(0), 3).params
     n = preference.pool_size(m.cfg, m.cfg.queries)
     x = jax.random.normal(jax.random.PRNGKey(2), (n, 2, 5, 3))
     key, first = jax.random.PRNGKey(3), jnp.asarray(first)
@@ -114,11 +114,11 @@ def test_propose_queries_with_a_run_count_asks_what_a_run_of_its_own_asks(select
     m = _modules(selection=selection)
     q = 5
     buf = _buffer()
-    s = preference.init_reward(m, jax.random.PRNGKey(0), 3)
+    s = preference.init_reward(m, m.cfg, jax.random.PRNGKey(0), 3)
     for sessions in (0, 1):
         st = s.replace(sessions=jnp.int32(sessions))
-        x, feats = preference.propose_queries(m, st, buf, jax.random.PRNGKey(5), jnp.int32(q))
-        x_q, feats_q = preference.propose_queries(_of_q(m, q), st, buf, jax.random.PRNGKey(5))
+        x, feats = preference.propose_queries(m, m.cfg, st, buf, jax.random.PRNGKey(5), jnp.int32(q))
+        x_q, feats_q = preference.propose_queries(_of_q(m, q), m.cfg, st, buf, jax.random.PRNGKey(5))
         assert x.shape[0] == m.cfg.queries and x_q.shape[0] == q
         np.testing.assert_array_equal(np.asarray(x[:q]), np.asarray(x_q))
         np.testing.assert_array_equal(np.asarray(feats["pos"][:q]), np.asarray(feats_q["pos"]))
@@ -128,16 +128,16 @@ def test_feedback_session_at_the_group_count_is_the_session_without_one():
     """queries = cfg.queries (every run of a group without a budget axis) is the old session bit for bit."""
     m = _modules(selection="disagreement")
     buf = _buffer()
-    s = preference.init_reward(m, jax.random.PRNGKey(0), 3).replace(sessions=jnp.int32(1))
-    fn = jax.jit(lambda s, q: preference.feedback_session(m, s, buf, jax.random.PRNGKey(6), q))
-    old = jax.jit(lambda s: preference.feedback_session(m, s, buf, jax.random.PRNGKey(6)))(s)
+    s = preference.init_reward(m, m.cfg, jax.random.PRNGKey(0), 3).replace(sessions=jnp.int32(1))
+    fn = jax.jit(lambda s, q: preference.feedback_session(m, m.cfg, s, buf, jax.random.PRNGKey(6), q))
+    old = jax.jit(lambda s: preference.feedback_session(m, m.cfg, s, buf, jax.random.PRNGKey(6)))(s)
     for a, b in zip(jax.tree.leaves(old), jax.tree.leaves(fn(s, jnp.int32(m.cfg.queries)))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_add_labels_keeps_only_the_asked_pairs_and_skips_count():
     m = _modules()
-    data = preference.init_reward(m, jax.random.PRNGKey(0), 3).data  # capacity 64
+    data = preference.init_reward(m, m.cfg, jax.random.PRNGKey(0), 3).data  # capacity 64
     seg = jnp.ones((16, 2, 5, 3))
     valid = jnp.arange(16) != 1  # the teacher skipped pair 1: it counts against the budget all the same
     d = preference.add_labels(data, seg, jnp.ones(16), valid, jnp.int32(5))
@@ -186,7 +186,7 @@ def test_two_budget_group_gives_each_run_its_own_labels(tmp_path):
     big = jax.tree.map(lambda x: x[1], states.reward.data)
     mixed = small.data.replace(seg=small.data.seg.at[6:].set(big.seg[6:]),
                                label=small.data.label.at[6:].set(big.label[6:]))
-    fit = jax.jit(lambda d: preference.train_reward(trainer.rew_m, small.params, small.opt, d, jax.random.PRNGKey(7)))
+    fit = jax.jit(lambda d: preference.train_reward(trainer.rew_m, trainer.rew_m.cfg, small.params, small.opt, d, jax.random.PRNGKey(7)))
     for a, b in zip(jax.tree.leaves(fit(small.data)), jax.tree.leaves(fit(mixed))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 

@@ -55,9 +55,9 @@ def test_vq_fit_finds_the_preferred_clusters():
     centres, x, score = _clusters(jax.random.PRNGKey(0))
     cfg = CDPConfig(codes=3, code_dim=4, hidden=(32, 32), fit_steps=400, fit_batch=128, beta=0.5)
     m = cdp.make_vq(cfg, 2)
-    s0 = cdp.init_vq(m, jax.random.PRNGKey(1))
-    short = cdp.fit(m.replace(cfg=dataclasses.replace(cfg, fit_steps=1)), s0, x, score, jax.random.PRNGKey(2))
-    s = cdp.fit(m, s0, x, score, jax.random.PRNGKey(2))
+    s0 = cdp.init_vq(m, cfg, jax.random.PRNGKey(1))
+    short = cdp.fit(m.replace(cfg=dataclasses.replace(cfg, fit_steps=1)), cfg, s0, x, score, jax.random.PRNGKey(2))
+    s = cdp.fit(m, cfg, s0, x, score, jax.random.PRNGKey(2))
     assert bool(s.fitted) and abs(float(s.kept) - float(jnp.mean(score > 0))) < 1e-6
     assert float(s.loss) < 0.3 * float(short.loss)  # reconstruction improves
     d = np.linalg.norm(np.asarray(s.goals)[:, None] - np.asarray(centres)[None], axis=-1)  # (K, 4)

@@ -60,7 +60,7 @@ def _tiny_lsd():
 
     cfg = make_config("nav2d", "lsd", "quick", **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16)})
     trainer = train.make_trainer(cfg)
-    actor = tqc.init_sac(trainer.sac_m, jax.random.PRNGKey(0), trainer.policy_obs_dim, trainer.act_dim, 0.0).actor
+    actor = tqc.init_sac(trainer.sac_m, cfg.sac, jax.random.PRNGKey(0), trainer.policy_obs_dim, trainer.act_dim).actor
     return cfg, trainer, actor
 
 

@@ -28,15 +28,16 @@ def test_compositions_known_answers():
 
 
 def test_diayn_reward_is_log_ratio():
-    m = lsd.make_phi(SkillConfig(phi_hidden=(8,)), 2, None)
-    s = diayn.init_disc(m, jax.random.PRNGKey(0))
+    cfg = SkillConfig(phi_hidden=(8,))
+    m = lsd.make_phi(cfg, 2, None)
+    s = diayn.init_disc(m, cfg, jax.random.PRNGKey(0))
     obs, z = jnp.ones((3, 2)), jnp.array([[0.0, 0.0], [1.0, 0.0], [0.0, -2.0]])
     mu = m.net.apply(s.params, obs)
     expected = -0.5 * np.sum((np.asarray(z) - np.asarray(mu)) ** 2, -1) + 0.5 * np.sum(np.asarray(z) ** 2, -1)
     np.testing.assert_allclose(diayn.diayn_reward(m, s.params, obs, z), expected, rtol=1e-5)
     losses = []
     for _ in range(200):
-        s, met = diayn.disc_update(m, s, obs, jnp.broadcast_to(jnp.array([0.5, -0.5]), (3, 2)))
+        s, met = diayn.disc_update(m, cfg, s, obs, jnp.broadcast_to(jnp.array([0.5, -0.5]), (3, 2)))
         losses.append(float(met["disc_loss"]))
     assert losses[-1] < 0.1 * losses[0]
 

@@ -29,13 +29,13 @@ def _modules(**kw):
 def test_reward_model_learns_synthetic_preferences():
     """True reward = x coordinate; after training, the model ranks held-out pairs correctly."""
     m = _modules()
-    s = preference.init_reward(m, jax.random.PRNGKey(0), 3)
+    s = preference.init_reward(m, m.cfg, jax.random.PRNGKey(0), 3)
     rng = np.random.default_rng(0)
     seg = rng.uniform(-1, 1, size=(256, 2, 5, 3)).astype(np.float32)
     ret = seg[..., 0].sum(-1)
     label = (ret[:, 0] < ret[:, 1]).astype(np.float32)
     data = preference.add_labels(s.data, jnp.asarray(seg), jnp.asarray(label), jnp.ones(256, bool))
-    params, _, acc, epochs = jax.jit(lambda p, o, d, k: preference.train_reward(m, p, o, d, k))(
+    params, _, acc, epochs = jax.jit(lambda p, o, d, k: preference.train_reward(m, m.cfg, p, o, d, k))(
         s.params, s.opt, data, jax.random.PRNGKey(1))
     assert float(acc) > 0.9 and int(epochs) >= 1
     test = rng.uniform(-1, 1, size=(200, 2, 5, 3)).astype(np.float32)
@@ -47,7 +47,7 @@ def test_reward_model_learns_synthetic_preferences():
 
 def test_add_labels_respects_capacity():
     m = _modules()
-    s = preference.init_reward(m, jax.random.PRNGKey(0), 3)
+    s = preference.init_reward(m, m.cfg, jax.random.PRNGKey(0), 3)
     seg = jnp.ones((200, 2, 5, 3))
     d = preference.add_labels(s.data, seg, jnp.ones(200), jnp.ones(200, bool))  # capacity 256
     d = preference.add_labels(d, seg, jnp.ones(200), jnp.ones(200, bool))
@@ -56,7 +56,7 @@ def test_add_labels_respects_capacity():
 
 def test_disagreement_selection_prefers_uncertain_pairs():
     m = _modules(selection="disagreement", candidates=2)
-    s = preference.init_reward(m, jax.random.PRNGKey(0), 3)
+    s = preference.init_reward(m, m.cfg, jax.random.PRNGKey(0), 3)
     x = jax.random.normal(jax.random.PRNGKey(2), (128, 2, 5, 3))
     idx = preference.select_queries(m, s.params, jax.random.PRNGKey(3), x, jnp.array(False))
     rets = preference.segment_returns(m, s.params, x, per_member=False)
@@ -85,11 +85,11 @@ def test_pair_agreement_known_answers():
 
     m = SimpleNamespace(net=Linear(), cfg=FeedbackConfig(segment=5, query_window=0))
     teacher = lambda f: f["v"]  # noqa: E731
-    up = preference.pair_agreement(m, 1.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
-    down = preference.pair_agreement(m, -1.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
+    up = preference.pair_agreement(m, m.cfg, 1.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
+    down = preference.pair_agreement(m, m.cfg, -1.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
     assert float(up["rpsi_pair_agreement"]) == 1.0 and float(up["rpsi_return_corr"]) == pytest.approx(1.0, abs=1e-5)
     assert float(down["rpsi_pair_agreement"]) == 0.0
     assert float(down["rpsi_return_corr"]) == pytest.approx(-1.0, abs=1e-5)
     # a constant r_psi ties every pair: half credit each, chance level
-    flat = preference.pair_agreement(m, 0.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
+    flat = preference.pair_agreement(m, m.cfg, 0.0, buf, jax.random.PRNGKey(1), teacher, pairs=256)
     assert float(flat["rpsi_pair_agreement"]) == 0.5

@@ -1,4 +1,5 @@
 """TQC: truncated target and quantile Huber loss against hand computations; learning on a toy."""
+import dataclasses
 import itertools
 
 import jax
@@ -65,11 +66,11 @@ def test_critic_learns_constant_reward():
     """With gamma's fixed point r / (1 - gamma), the critic's atoms approach it on a toy MDP."""
     cfg = SACConfig(hidden=(32, 32), gamma=0.5, critic_lr=3e-3, n_quantiles=5, drop_per_net=0)
     m = tqc.make_sac(cfg, 1)
-    s = tqc.init_sac(m, jax.random.PRNGKey(0), 2, 1, -10.0)  # alpha ~ 0: no entropy bonus
+    s = tqc.init_sac(m, dataclasses.replace(cfg, init_log_temperature=-10.0), jax.random.PRNGKey(0), 2, 1)  # alpha ~ 0
     obs = jnp.zeros((64, 2))
     act = jnp.zeros((64, 1))
     r = jnp.ones((64,))
-    step = jax.jit(lambda s, k: tqc.critic_update(m, s, obs, act, r, obs, 0.5 * jnp.ones(64), k))
+    step = jax.jit(lambda s, k: tqc.critic_update(m, cfg, s, obs, act, r, obs, 0.5 * jnp.ones(64), k))
     losses = []
     for k in jax.random.split(jax.random.PRNGKey(1), 1500):
         s, loss = step(s, k)
@@ -83,9 +84,9 @@ def test_critic_learns_constant_reward():
 def test_update_block_runs_and_is_finite():
     cfg = SACConfig(hidden=(16, 16), utd=4, policy_delay=2, batch_size=8)
     m = tqc.make_sac(cfg, 2)
-    s = tqc.init_sac(m, jax.random.PRNGKey(0), 3, 2, 0.0)
+    s = tqc.init_sac(m, cfg, jax.random.PRNGKey(0), 3, 2)
     batch = {k: jnp.ones((4, 8, d)) for k, d in (("obs", 3), ("next_obs", 3), ("action", 2))}
-    s2, metrics = tqc.update_block(m, s, batch, jnp.ones((4, 8)), jax.random.PRNGKey(1), 2)
+    s2, metrics = tqc.update_block(m, cfg, s, batch, jnp.ones((4, 8)), jax.random.PRNGKey(1), 2)
     assert all(np.isfinite(float(v)) for v in metrics.values())
     assert not np.allclose(jax.tree.leaves(s2.actor)[0], jax.tree.leaves(s.actor)[0])
 
@@ -98,8 +99,8 @@ def test_compensated_delay_steps_the_actor_and_temperature_per_critic_step():
     for compensate in (False, True):
         cfg = SACConfig(hidden=(16, 16), utd=4, policy_delay=2, batch_size=8, temperature_lr=1e-3, compensate_delay=compensate)
         m = tqc.make_sac(cfg, 2)
-        s = tqc.init_sac(m, jax.random.PRNGKey(0), 3, 2, 0.0)
-        s2, metrics = tqc.update_block(m, s, batch, jnp.ones((4, 8)), jax.random.PRNGKey(1), 2)
+        s = tqc.init_sac(m, cfg, jax.random.PRNGKey(0), 3, 2)
+        s2, metrics = tqc.update_block(m, cfg, s, batch, jnp.ones((4, 8)), jax.random.PRNGKey(1), 2)
         assert all(np.isfinite(float(v)) for v in metrics.values())
         moves[compensate] = abs(float(s2.log_temperature - s.log_temperature))
     np.testing.assert_allclose(moves[False], 2e-3, rtol=2e-2)
@@ -114,8 +115,8 @@ def test_temperature_lr_sets_the_temperature_step():
     for lr in (None, 0.01):
         cfg = SACConfig(hidden=(16, 16), actor_lr=1e-4, temperature_lr=lr)
         m = tqc.make_sac(cfg, 2)
-        s = tqc.init_sac(m, jax.random.PRNGKey(0), 3, 2, 0.0)
-        s2, _ = tqc.actor_update(m, s, obs, jax.random.PRNGKey(1))
+        s = tqc.init_sac(m, cfg, jax.random.PRNGKey(0), 3, 2)
+        s2, _ = tqc.actor_update(m, cfg, s, obs, jax.random.PRNGKey(1))
         moves[lr] = abs(float(s2.log_temperature - s.log_temperature))
     np.testing.assert_allclose(moves[None], 1e-4, rtol=1e-2)
     np.testing.assert_allclose(moves[0.01], 0.01, rtol=1e-2)
@@ -128,12 +129,12 @@ def test_critic_step_matches_the_sort_reference_form():
 
     cfg = SACConfig(hidden=(32, 32))
     m = tqc.make_sac(cfg, 2)
-    s = tqc.init_sac(m, jax.random.PRNGKey(0), 4, 2, 0.0)
+    s = tqc.init_sac(m, cfg, jax.random.PRNGKey(0), 4, 2)
     k = jax.random.split(jax.random.PRNGKey(1), 4)
     b = {"obs": jax.random.normal(k[0], (64, 4)), "next_obs": jax.random.normal(k[1], (64, 4)),
          "action": jax.random.uniform(k[2], (64, 2), minval=-1, maxval=1), "reward": jax.random.normal(k[3], (64,)),
          "discount": jnp.full((64,), 0.99)}
-    ref, ours, fused = (bench_tqc_target.critic_step(m, f)(s, b, k[0]) for f in ("sort", "topk", "topk_fused"))
+    ref, ours, fused = (bench_tqc_target.critic_step(m, cfg, f)(s, b, k[0]) for f in ("sort", "topk", "topk_fused"))
     for a, c, d in zip(jax.tree.leaves(ref.critic), jax.tree.leaves(ours.critic), jax.tree.leaves(fused.critic)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(np.asarray(d), np.asarray(c), rtol=1e-4, atol=1e-6)
@@ -165,10 +166,11 @@ def test_config_picks_the_quantile_loss_and_rejects_others():
     act, r = jax.random.uniform(k[2], (32, 2), minval=-1, maxval=1), jax.random.normal(k[3], (32,))
     out = {}
     for form in ("autodiff", "fused"):
-        m = tqc.make_sac(SACConfig(hidden=(32, 32), quantile_loss=form), 2)
+        cfg = SACConfig(hidden=(32, 32), quantile_loss=form)
+        m = tqc.make_sac(cfg, 2)
         assert m.fused_loss == (form == "fused")
-        s = tqc.init_sac(m, jax.random.PRNGKey(0), 4, 2, 0.0)
-        out[form] = tqc.critic_update(m, s, obs, act, r, nxt, jnp.full((32,), 0.99), k[4])
+        s = tqc.init_sac(m, cfg, jax.random.PRNGKey(0), 4, 2)
+        out[form] = tqc.critic_update(m, cfg, s, obs, act, r, nxt, jnp.full((32,), 0.99), k[4])
     np.testing.assert_allclose(float(out["fused"][1]), float(out["autodiff"][1]), rtol=1e-6)
     for a, c in zip(jax.tree.leaves(out["autodiff"][0].critic), jax.tree.leaves(out["fused"][0].critic)):
         np.testing.assert_allclose(np.asarray(c), np.asarray(a), rtol=1e-4, atol=1e-6)

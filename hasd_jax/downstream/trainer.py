@@ -93,14 +93,14 @@ class MetaTrainer:
         k_env, k_sac, key = jax.random.split(key, 3)
         env = jax.vmap(self.genv.reset)(jax.random.split(k_env, self.cfg.num_envs))
         cap = max(min(self.cfg.buffer_size, self.cfg.steps), self.cfg.num_envs)
-        sac = tqc.init_sac(self.sac_m, k_sac, self.genv.obs_size, self.act_dim, self.cfg.sac.init_log_temperature)
+        sac = tqc.init_sac(self.sac_m, self.cfg.sac, k_sac, self.genv.obs_size, self.act_dim)
         return MetaState(key=key, env=env, buf=init_ring(cap, self.genv.obs_size, self.act_dim), sac=sac, sk=sk)
 
     def _update(self, ms: MetaState, key: jax.Array):
         c = self.cfg.sac
         kb, ks = jax.random.split(key)
         b = ring_sample(ms.buf, kb, (c.utd, c.batch_size))
-        return tqc.update_block(self.sac_m, ms.sac, b, b["reward"], ks, c.policy_delay)
+        return tqc.update_block(self.sac_m, c, ms.sac, b, b["reward"], ks, c.policy_delay)
 
     def _no_update(self, ms: MetaState, key: jax.Array):
         shapes = jax.eval_shape(self._update, ms, key)[1]

@@ -15,6 +15,8 @@ from typing import Any, Dict
 import jax
 import jax.numpy as jnp
 
+from hasd_jax import reward_scale
+
 Parts = Dict[str, jax.Array]
 
 
@@ -39,6 +41,8 @@ class Method:
     goals: bool = False  # an exploration phase, then goal skills (CDP); the policy sees one-hot(code)
     # (module name, loss key) of the extra state's parameters, for the NaN guard; None without any
     extra_module: tuple[str, str] | None = None
+    # the `scale.mode`s its reward honours (hasd_jax/reward_scale.py); raw alone for most
+    scale_modes: tuple[str, ...] = ("raw",)
 
     # -- which shared modules train ---------------------------------------------------------
     def trains_phi(self, cfg: Any) -> bool:
@@ -75,8 +79,8 @@ class Method:
         """Static modules of the method's extra state (Trainer.extra_m), or None."""
         return None
 
-    def init_extra(self, t: Any, key: jax.Array) -> Any:
-        """A fresh run's extra state (RunState.extra), or None."""
+    def init_extra(self, t: Any, hp: Any, key: jax.Array) -> Any:
+        """A fresh run's extra state (RunState.extra), or None; `hp` is the run's settings (config.hyper)."""
         return None
 
     def scheduled(self, t: Any, rs: Any, step: jax.Array, key: jax.Array) -> Any:
@@ -90,9 +94,14 @@ def lsd_reward(parts: Parts, alpha: jax.Array) -> jax.Array:
 
 
 def hasd_reward(parts: Parts, alpha: jax.Array) -> jax.Array:
-    """r = alpha * r_psi(s, a) + k (phi(s') - phi(s))^T z; alpha_eff is 0 before the first session, and
-    k = skill.dsd_scale (1 in the paper)."""
-    return alpha * parts["pref"] + parts["dsd_scale"] * parts["dsd"]
+    """r = alpha * r_psi(s, a) + k (phi(s') - phi(s))^T z under the run's `scale.mode`
+    (hasd_jax/reward_scale.py; raw is the literal equation); alpha_eff is 0 before the first session,
+    and k = skill.dsd_scale (1 in the paper)."""
+    mode = parts.get("scale_mode", "raw")
+    if mode == "raw":
+        return alpha * parts["pref"] + parts["dsd_scale"] * parts["dsd"]
+    return reward_scale.combine(mode, parts["scale_state"], parts["pref"], parts["dsd"], alpha, parts["dsd_scale"],
+                                parts["scale_threshold"], parts["scale_momentum"])
 
 
 def near_optimal(returns: jax.Array, threshold: jax.Array) -> jax.Array:

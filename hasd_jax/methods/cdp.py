@@ -34,16 +34,16 @@ class CDP(Method):
         switch = episode_end(int(math.ceil(cfg.cdp.switch / cfg.num_envs)), horizon)
         return GoalModules(vq=cdp.make_vq(cfg.cdp, len(phi_m.index)), switch_step=switch)
 
-    def init_extra(self, t: Any, key: jax.Array) -> cdp.VQState:
-        return cdp.init_vq(t.extra_m.vq, key)
+    def init_extra(self, t: Any, hp: Any, key: jax.Array) -> cdp.VQState:
+        return cdp.init_vq(t.extra_m.vq, hp.cdp, key)
 
     def reward_parts(self, t: Any, rs: Any, batch: dict, parts: Parts) -> Parts:
-        c = t.cfg.cdp
+        c, hp = t.cfg.cdp, rs.hyper.cdp
         x_next = lsd.phi_input(t.phi_m, batch["next_obs"])  # the dims phi would see (Nav2D: x, y)
         return {"explore": cdp.knn_bonus(x_next, c.knn),  # k-NN over each batch of the sample
                 "goal": cdp.goal_reward(rs.extra.goals, x_next, cdp.code_index(batch["z"], c.codes)),
                 "goal_phase": rs.extra.fitted,
-                "pref_weight": jnp.where(rs.reward.sessions > 0, c.pref_weight, 0.0)}
+                "pref_weight": jnp.where(rs.reward.sessions > 0, hp.pref_weight, 0.0)}
 
     def compose(self, parts: Parts, alpha: jax.Array) -> jax.Array:
         """explore + w * r_psi before the switch (w = 0 before the first session), then the goal
@@ -61,9 +61,8 @@ class CDP(Method):
         k_data, k_fit, k_sac = jax.random.split(key, 3)
         b = replay.sample_transitions(rs.buf, k_data, (c.fit_samples,))
         score = rs.pref[b["slot"], b["t"]]  # the stored r_psi of the sampled (completed) transitions
-        vq = cdp.fit(t.extra_m.vq, rs.extra, lsd.phi_input(t.phi_m, b["next_obs"]), score, k_fit)
-        sac = (tqc.init_sac(t.sac_m, k_sac, t.policy_obs_dim, t.act_dim, t.cfg.sac.init_log_temperature)
-               if c.reset_sac else rs.sac)
+        vq = cdp.fit(t.extra_m.vq, rs.hyper.cdp, rs.extra, lsd.phi_input(t.phi_m, b["next_obs"]), score, k_fit)
+        sac = tqc.init_sac(t.sac_m, rs.hyper.sac, k_sac, t.policy_obs_dim, t.act_dim) if c.reset_sac else rs.sac
         return sac, vq
 
     def scheduled(self, t: Any, rs: Any, step: jax.Array, key: jax.Array) -> Any:

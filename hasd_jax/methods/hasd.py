@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import jax
 
 from hasd_jax.methods.base import Method, Parts, hasd_reward
+from hasd_jax.reward_scale import MODES
 
 
 @dataclass(frozen=True)
@@ -16,6 +17,6 @@ class HaSD(Method):
 
 
 HASD = HaSD("hasd", "HaSD: alpha * r_psi + r_DSD with a fixed alpha per run", phi=True, reward_model=True,
-            alpha_axis=True)
+            alpha_axis=True, scale_modes=MODES)
 AHASD = HaSD("ahasd", "alpha-HaSD: alpha drawn per episode and fed to the policy and critics", phi=True,
-             reward_model=True, alpha_input=True, alpha_sampled=True)
+             reward_model=True, alpha_input=True, alpha_sampled=True, scale_modes=MODES)

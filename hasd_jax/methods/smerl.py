@@ -28,9 +28,9 @@ class SMERL(Method):
         return cfg.smerl_bonus == "diayn"
 
     def reward_parts(self, t: Any, rs: Any, batch: dict, parts: Parts) -> Parts:
-        cfg = t.cfg
+        cfg, hp = t.cfg, rs.hyper
         out = {"bonus": parts["diayn"] if cfg.smerl_bonus == "diayn" else parts["dsd"],
-               "weight": jnp.asarray(cfg.smerl_weight, jnp.float32)}
+               "weight": jnp.asarray(hp.smerl_weight, jnp.float32)}
         if self.needs_gt:
             out["gt"] = t.gt_teacher(batch["feats"])
             best = t.env.room.alignment_bounds[1]  # R*: the env's simulated optimum
@@ -39,7 +39,7 @@ class SMERL(Method):
             pr = jnp.where(replay.complete_mask(rs.buf), rs.buf.pred_return, -jnp.inf)
             best = jnp.max(pr)  # R_hat*: the best predicted episode return in the buffer
             out["pred_return"] = batch["pred_return"]
-        out["threshold"] = best - cfg.smerl_epsilon * jnp.abs(best)
+        out["threshold"] = best - hp.smerl_epsilon * jnp.abs(best)
         return out
 
     def compose(self, parts: Parts, alpha: jax.Array) -> jax.Array:

@@ -43,17 +43,20 @@ class VQState:
 class VQModules:
     enc: Any = struct.field(pytree_node=False)
     dec: Any = struct.field(pytree_node=False)
-    tx: Any = struct.field(pytree_node=False)
-    cfg: Any = struct.field(pytree_node=False)  # CDPConfig
+    cfg: Any = struct.field(pytree_node=False)  # CDPConfig: the static settings (the run's numbers come as `hp`)
     in_dim: int = struct.field(pytree_node=False)
 
 
 def make_vq(cfg, in_dim: int) -> VQModules:
     return VQModules(enc=networks.MLP(tuple(cfg.hidden), cfg.code_dim), dec=networks.MLP(tuple(cfg.hidden), in_dim),
-                     tx=optax.adam(cfg.lr), cfg=cfg, in_dim=in_dim)
+                     cfg=cfg, in_dim=in_dim)
 
 
-def init_vq(m: VQModules, key: jax.Array) -> VQState:
+def vq_tx(hp) -> optax.GradientTransformation:
+    return optax.adam(hp.lr)
+
+
+def init_vq(m: VQModules, hp, key: jax.Array) -> VQState:
     ke, kd, kc = jax.random.split(key, 3)
     K, c = m.cfg.codes, m.cfg.code_dim
     params = {
@@ -62,7 +65,7 @@ def init_vq(m: VQModules, key: jax.Array) -> VQState:
         "codebook": jax.random.uniform(kc, (K, c), minval=-1.0 / K, maxval=1.0 / K),  # as the reference
     }
     d = m.in_dim
-    return VQState(params=params, opt=m.tx.init(params), mean=jnp.zeros((d,)), std=jnp.ones((d,)),
+    return VQState(params=params, opt=vq_tx(hp).init(params), mean=jnp.zeros((d,)), std=jnp.ones((d,)),
                    goals=jnp.zeros((K, d)), fitted=jnp.zeros((), bool), kept=jnp.zeros(()), loss=jnp.zeros(()))
 
 
@@ -106,7 +109,7 @@ def quantize(codebook: jax.Array, z_e: jax.Array) -> tuple[jax.Array, jax.Array]
     return idx, codebook[idx]
 
 
-def vq_loss(m: VQModules, params, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+def vq_loss(m: VQModules, hp, params, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """VQ-VAE loss on normalised x: reconstruction + codebook + commitment * ||z_e - sg(e)||^2.
 
     The decoder sees z_e + sg(e - z_e) (straight-through), so the encoder gets the reconstruction
@@ -118,7 +121,7 @@ def vq_loss(m: VQModules, params, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     recon = jnp.mean(jnp.sum((x - m.dec.apply(params["dec"], z_st)) ** 2, -1))
     book = jnp.mean(jnp.sum((jax.lax.stop_gradient(z_e) - e) ** 2, -1))
     commit = jnp.mean(jnp.sum((z_e - jax.lax.stop_gradient(e)) ** 2, -1))
-    return recon + book + m.cfg.commitment * commit, recon
+    return recon + book + hp.commitment * commit, recon
 
 
 def decode_goals(m: VQModules, s: VQState) -> jax.Array:
@@ -133,7 +136,7 @@ def preferred_weights(score: jax.Array, beta: float) -> jax.Array:
     return jnp.where(jnp.any(keep), keep, True).astype(jnp.float32)
 
 
-def fit(m: VQModules, s: VQState, x: jax.Array, score: jax.Array, key: jax.Array) -> VQState:
+def fit(m: VQModules, hp, s: VQState, x: jax.Array, score: jax.Array, key: jax.Array) -> VQState:
     """Fit the VQ-VAE on the states x (N, d) whose normalised score exceeds beta, then decode goals.
 
     `fit_steps` Adam steps on minibatches drawn from the kept states (a fixed-length fori_loop, so
@@ -141,7 +144,7 @@ def fit(m: VQModules, s: VQState, x: jax.Array, score: jax.Array, key: jax.Array
     reference's tiny uniform init, so no code starts dead in a short run.
     """
     cfg = m.cfg
-    w = preferred_weights(score, cfg.beta)
+    w = preferred_weights(score, hp.beta)
     p = w / jnp.sum(w)
     mean = jnp.sum(p[:, None] * x, 0)
     std = jnp.maximum(jnp.sqrt(jnp.sum(p[:, None] * (x - mean) ** 2, 0)), 1e-3)
@@ -149,13 +152,14 @@ def fit(m: VQModules, s: VQState, x: jax.Array, score: jax.Array, key: jax.Array
     k_init, k_loop = jax.random.split(key)
     first = jax.random.choice(k_init, x.shape[0], (cfg.codes,), replace=False, p=p)  # N >= K (validated)
     params = dict(s.params, codebook=m.enc.apply(s.params["enc"], xn[first]))
-    opt = m.tx.init(params)
+    tx = vq_tx(hp)
+    opt = tx.init(params)
 
     def body(i, carry):
         params, opt, _ = carry
         idx = jax.random.choice(jax.random.fold_in(k_loop, i), x.shape[0], (cfg.fit_batch,), p=p)
-        (_, recon), g = jax.value_and_grad(vq_loss, argnums=1, has_aux=True)(m, params, xn[idx])
-        upd, opt = m.tx.update(g, opt, params)
+        (_, recon), g = jax.value_and_grad(vq_loss, argnums=2, has_aux=True)(m, hp, params, xn[idx])
+        upd, opt = tx.update(g, opt, params)
         return optax.apply_updates(params, upd), opt, recon
 
     params, opt, recon = jax.lax.fori_loop(0, cfg.fit_steps, body, (params, opt, jnp.zeros(())))

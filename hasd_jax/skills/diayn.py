@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hasd_jax.skills.lsd import PhiModules, phi_input
+from hasd_jax.skills.lsd import PhiModules, phi_input, phi_tx
 
 
 @struct.dataclass
@@ -22,10 +22,11 @@ class DiscState:
     opt: Any
 
 
-def init_disc(m: PhiModules, key: jax.Array) -> DiscState:
-    """The discriminator reuses PhiModules' net shape (obs dims -> z_dim) and optimiser."""
+def init_disc(m: PhiModules, hp, key: jax.Array) -> DiscState:
+    """The discriminator reuses PhiModules' net shape (obs dims -> z_dim) and phi's optimiser (`hp`:
+    the run's SkillConfig)."""
     params = m.net.init(key, jnp.zeros((1, len(m.index))))
-    return DiscState(params=params, opt=m.tx.init(params))
+    return DiscState(params=params, opt=phi_tx(hp).init(params))
 
 
 def diayn_reward(m: PhiModules, params, next_obs: jax.Array, z: jax.Array) -> jax.Array:
@@ -33,7 +34,7 @@ def diayn_reward(m: PhiModules, params, next_obs: jax.Array, z: jax.Array) -> ja
     return -0.5 * jnp.sum((z - mu) ** 2, -1) + 0.5 * jnp.sum(z**2, -1)
 
 
-def disc_update(m: PhiModules, s: DiscState, next_obs: jax.Array, z: jax.Array) -> tuple[DiscState, dict]:
+def disc_update(m: PhiModules, hp, s: DiscState, next_obs: jax.Array, z: jax.Array) -> tuple[DiscState, dict]:
     """One maximum-likelihood step of q(z | s')."""
 
     def loss_fn(p):
@@ -41,6 +42,6 @@ def disc_update(m: PhiModules, s: DiscState, next_obs: jax.Array, z: jax.Array) 
         return 0.5 * jnp.mean(jnp.sum((z - mu) ** 2, -1))
 
     loss, grads = jax.value_and_grad(loss_fn)(s.params)
-    updates, opt = m.tx.update(grads, s.opt, s.params)
+    updates, opt = phi_tx(hp).update(grads, s.opt, s.params)
     return s.replace(params=optax.apply_updates(s.params, updates), opt=opt), {"disc_loss": loss}
 

@@ -2,6 +2,7 @@
 
 J = E[(phi(s') - phi(s))^T z]  s.t.  ||phi(s') - phi(s)||^2 <= d(s, s')^2, as
   cst  = min(eps, mean_dims((s' - s)^2) - mean_dims((phi(s') - phi(s))^2))
+         (with `distance_one`, METRA's --dual_dist one: 1 in place of mean_dims((s' - s)^2))
   L_phi = -mean(r + lambda * cst)    (lambda held fixed)
   L_lam = log(lambda) * mean(cst)    (stop-gradient; lambda rises while the constraint is violated)
 phi sees only the observation dims in `mask` (the paper hides the lidar from phi).
@@ -29,28 +30,36 @@ class PhiState:
 
 @struct.dataclass
 class PhiModules:
+    """phi's network and static settings; its numbers (lrs, lambda0, eps) come with each call as `hp`,
+    a SkillConfig whose fields may be traced arrays (`hasd_jax.config.hyper`)."""
+
     net: Any = struct.field(pytree_node=False)
-    tx: Any = struct.field(pytree_node=False)
-    lambda_tx: Any = struct.field(pytree_node=False)
-    eps: float = struct.field(pytree_node=False)
     index: tuple = struct.field(pytree_node=False)  # observation dims phi sees
+    distance_one: bool = struct.field(pytree_node=False, default=False)  # d(s, s') = 1 per step (METRA)
 
 
-def make_phi(cfg, obs_dim: int, mask: np.ndarray | None) -> PhiModules:
+def make_phi(cfg, obs_dim: int, mask: np.ndarray | None, distance_one: bool = False) -> PhiModules:
     index = tuple(range(obs_dim)) if mask is None else tuple(int(i) for i in np.flatnonzero(mask))
     return PhiModules(
         net=networks.phi_encoder(cfg.phi_hidden, cfg.z_dim),
-        tx=networks.flat_adam(cfg.phi_lr),
-        lambda_tx=optax.adam(cfg.dual_lr),
-        eps=cfg.dual_eps,
         index=index,
+        distance_one=distance_one,
     )
 
 
-def init_phi(m: PhiModules, key: jax.Array, lambda0: float) -> PhiState:
+def phi_tx(hp) -> optax.GradientTransformation:
+    return networks.flat_adam(hp.phi_lr)
+
+
+def lambda_tx(hp) -> optax.GradientTransformation:
+    return optax.adam(hp.dual_lr)
+
+
+def init_phi(m: PhiModules, hp, key: jax.Array) -> PhiState:
     params = m.net.init(key, jnp.zeros((1, len(m.index))))
-    log_lambda = jnp.log(jnp.asarray(lambda0, jnp.float32))
-    return PhiState(params=params, opt=m.tx.init(params), log_lambda=log_lambda, lambda_opt=m.lambda_tx.init(log_lambda))
+    log_lambda = jnp.log(jnp.asarray(hp.dual_lambda0, jnp.float32))
+    return PhiState(params=params, opt=phi_tx(hp).init(params), log_lambda=log_lambda,
+                    lambda_opt=lambda_tx(hp).init(log_lambda))
 
 
 def phi_input(m: PhiModules, obs: jax.Array) -> jax.Array:
@@ -70,20 +79,21 @@ def skill_reward(m: PhiModules, params, obs: jax.Array, next_obs: jax.Array, z: 
     return jnp.sum(_delta(m, params, obs, next_obs)[2] * z, axis=-1)
 
 
-def phi_update(m: PhiModules, s: PhiState, obs, next_obs, z) -> tuple[PhiState, dict]:
+def phi_update(m: PhiModules, hp, s: PhiState, obs, next_obs, z) -> tuple[PhiState, dict]:
     lam = jnp.exp(s.log_lambda)
 
     def loss_fn(params):
         x, xn, dphi = _delta(m, params, obs, next_obs)
         r = jnp.sum(dphi * z, axis=-1)
-        cst = jnp.minimum(m.eps, jnp.mean((xn - x) ** 2, -1) - jnp.mean(dphi**2, -1))
+        dist = 1.0 if m.distance_one else jnp.mean((xn - x) ** 2, -1)
+        cst = jnp.minimum(hp.dual_eps, dist - jnp.mean(dphi**2, -1))
         return -jnp.mean(r + lam * cst), (jnp.mean(r), jnp.mean(cst))
 
     (loss, (r, cst)), grads = jax.value_and_grad(loss_fn, has_aux=True)(s.params)
-    updates, opt = m.tx.update(grads, s.opt, s.params)
+    updates, opt = phi_tx(hp).update(grads, s.opt, s.params)
     params = optax.apply_updates(s.params, updates)
     lam_grad = jax.lax.stop_gradient(cst)  # d/dlog_lambda of log_lambda * mean(cst)
-    lupd, lambda_opt = m.lambda_tx.update(lam_grad, s.lambda_opt, s.log_lambda)
+    lupd, lambda_opt = lambda_tx(hp).update(lam_grad, s.lambda_opt, s.log_lambda)
     log_lambda = optax.apply_updates(s.log_lambda, lupd)
     new = s.replace(params=params, opt=opt, log_lambda=log_lambda, lambda_opt=lambda_opt)
     return new, {"phi_loss": loss, "skill_reward": r, "constraint": cst, "lambda": jnp.exp(log_lambda)}

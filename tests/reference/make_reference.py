@@ -119,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cases", default=",".join(CASES), help="comma-separated, default: all")
     a = p.parse_args(argv)
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    from tests.reference import PORTABLE_XLA_FLAGS
+
+    os.environ["XLA_FLAGS"] = f"{PORTABLE_XLA_FLAGS} {os.environ.get('XLA_FLAGS', '')}"
     names = [c for c in a.cases.split(",") if c]
     if a.check:
         with open(a.out) as f:
