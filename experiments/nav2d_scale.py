@@ -106,7 +106,8 @@ def summarise(rows: list[dict]) -> list[dict]:
     out = []
     for key in dict.fromkeys((r["mode"], r["method"], r["alpha"]) for r in rows):
         mine = [r for r in rows if (r["mode"], r["method"], r["alpha"]) == key]
-        row: dict[str, Any] = {"mode": key[0], "method": key[1], "alpha": key[2], "seeds": len(mine)}
+        row: dict[str, Any] = {"mode": key[0], "method": key[1], "alpha": key[2], "seeds": len(mine),
+                               "steps": min(int(r["steps"]) for r in mine)}
         for k in SUMMARY_KEYS:
             v = np.asarray([float(r[k]) for r in mine if r.get(k) not in (None, "")], np.float64)
             v = v[np.isfinite(v)]
@@ -154,8 +155,8 @@ def markdown_table(summary: list[dict]) -> str:
             ("alignment_norm", "alignment", "{:.3f}"), ("probe_headings", "probe headings", "{:.0f}"),
             ("probe_hazard_share", "through hazards", "{:.0%}"), ("rpsi_pair_agreement", "pair agreement", "{:.2f}"),
             ("min_direction_share", "min direction share", "{:.3f}")]
-    lines = ["| mode | method | alpha | " + " | ".join(c[1] for c in cols) + " |",
-             "|---|---|---|" + "---|" * len(cols)]
+    lines = ["| mode | method | alpha | env steps | " + " | ".join(c[1] for c in cols) + " |",
+             "|---|---|---|---|" + "---|" * len(cols)]
     for r in summary:
         cells = []
         for key, _, fmt in cols:
@@ -164,7 +165,7 @@ def markdown_table(summary: list[dict]) -> str:
                 continue
             mean, lo, hi = fmt.format(r[key]), fmt.format(r[f"{key}_min"]), fmt.format(r[f"{key}_max"])
             cells.append(mean if r["seeds"] == 1 or lo == hi else f"{mean} ({lo}–{hi})")
-        lines.append(f"| {r['mode']} | {r['method']} | {r['alpha']:g} | " + " | ".join(cells) + " |")
+        lines.append(f"| {r['mode']} | {r['method']} | {r['alpha']:g} | {r['steps'] // 1000}K | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
