@@ -27,6 +27,8 @@ METHODS ?=
 STORED  ?=
 LOGGER  ?=
 SWEEP   ?=
+RESUME  ?=
+FORMAT  ?=
 PICK    ?=
 SKILLS  ?=
 STAMP    = $(VENV)/.installed
@@ -38,7 +40,7 @@ TRAIN_ARGS = --env $(ENV) --method $(METHOD) --preset $(PRESET) --seeds $(SEEDS)
 	$(if $(TEACHER),--teacher $(TEACHER)) $(if $(DEVICES),--devices $(DEVICES)) $(if $(LOGGER),--logger $(LOGGER)) \
 	$(if $(SWEEP),--sweep $(SWEEP))
 
-.PHONY: install install-test install-tensorboard browser train eval alpha render tensorboard test bench bench-sharding bench-rooms profile install-cuda-aot gpu-kernels experiment report label reward-model clean
+.PHONY: install install-test install-tensorboard browser train eval alpha render tensorboard test bench bench-brax-sac bench-sharding bench-rooms profile install-cuda-aot gpu-kernels experiment report label reward-model clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -65,8 +67,8 @@ $(STAMP)-tensorboard: pyproject.toml | $(BIN)/python
 browser:  ## Debian's chromium for the labeling page's browser test (Playwright drives it; nothing is downloaded)
 	@command -v chromium >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
-train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=0.2 BUDGETS= STEPS= OUT=runs DEVICES= (-1: all GPUs) SWEEP="sac.critic_lr=1e-3,3e-4"
-	$(BIN)/python -m hasd_jax train $(TRAIN_ARGS)
+train: install  ## make train ENV=nav2d METHOD=hasd PRESET=quick SEEDS=1 ALPHAS=0.2 BUDGETS= STEPS= OUT=runs DEVICES= (-1: all GPUs) SWEEP="sac.critic_lr=1e-3,3e-4"; RESUME=<group> continues one
+	$(if $(RESUME),$(BIN)/python -m hasd_jax train --resume $(RESUME) $(if $(DEVICES),--devices $(DEVICES)) $(if $(LOGGER),--logger $(LOGGER)),$(BIN)/python -m hasd_jax train $(TRAIN_ARGS))
 
 eval: install  ## make eval RUN=runs/nav2d/hasd/<name>
 	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
@@ -76,9 +78,10 @@ alpha: install  ## make alpha RUN=runs/nav2d/ahasd/<name> [ALPHAS=0,0.05,...,1 P
 	@test -n "$(RUN)" || (echo "error: give RUN=<alpha-HaSD run directory>" >&2; exit 2)
 	$(BIN)/python -m hasd_jax alpha --run $(RUN) $(if $(ALPHAS),--alphas $(ALPHAS)) $(if $(PICK),--pick "$(PICK)")
 
-render: install  ## make render RUN=runs/<room env>/<method>/<name> [SKILLS=4]: MuJoCo frames per skill -> <run>/plots/frames.png
+render: install  ## make render RUN=<group> [SKILLS=4] [FORMAT=png|mp4|gif]: a room's MuJoCo frames per skill -> <run>/plots/frames.png, or skill videos (rooms, Nav2D) -> <run>/plots/skills.<fmt>
 	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
-	$(BIN)/python -m hasd_jax render --run $(RUN) $(if $(SKILLS),--skills $(SKILLS))
+	$(if $(filter mp4 gif,$(FORMAT)),$(BIN)/pip install -q -e ".[video]")
+	$(BIN)/python -m hasd_jax render --run $(RUN) $(if $(SKILLS),--skills $(SKILLS)) $(if $(FORMAT),--format $(FORMAT))
 
 tensorboard: install-tensorboard  ## make tensorboard RUN=runs/nav2d/hasd/<name> [PORT=6006]: TensorBoard on localhost over the group's tb/ folders
 	@test -n "$(RUN)" || (echo "error: give RUN=<run directory>" >&2; exit 2)
@@ -90,6 +93,9 @@ test: install-test  ## CPU smoke and correctness tests
 
 bench: install  ## bare-TQC ceiling, full step at 1/5/25/125 runs, fast preset, Hazard-Room Point 1/256 envs (GPU)
 	$(BIN)/python -m benchmarks.bench --out results/bench/bench_$(shell date +%Y%m%d).json
+
+bench-brax-sac: install  ## brax's own SAC beside our full HaSD step and bare TQC on Nav2D, 1 and 16 envs, UTD 4, batch 256 (GPU)
+	$(BIN)/python -m benchmarks.bench_brax_sac --out results/bench/brax_sac_$(shell date +%Y%m%d).json
 
 bench-sharding: install  ## runs/s of the Nav2D alpha grid sharded over 1..all local GPUs (docs/multi_gpu.md)
 	$(BIN)/python -m benchmarks.bench_sharding --out results/bench/sharding_nav2d_$(shell date +%Y%m%d).json

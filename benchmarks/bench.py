@@ -180,13 +180,14 @@ if __name__ == "__main__":
     p.add_argument("--no-per-step", action="store_true")
     p.add_argument("--only", default="", help=f"comma-separated row kinds to keep: {', '.join(ROW_KINDS)}")
     p.add_argument("--set", nargs="*", default=(), metavar="KEY=VALUE",
-                   help="config overrides for every row, as train's --set (e.g. unroll_substeps=True)")
+                   help="config overrides for every row, as train's --set (e.g. env.unroll_substeps=True)")
     a = p.parse_args()
-    from hasd_jax.cli import parse_overrides
+    from hasd_jax.overrides import parse_overrides
     from hasd_jax.config import ConfigError
 
     try:
         main([int(x) for x in a.runs.split(",")], a.steps, a.out, a.method, not a.no_rooms, not a.no_fast,
-             not a.no_per_step, tuple(k for k in a.only.split(",") if k), parse_overrides(tuple(a.set)))
+             not a.no_per_step, tuple(k for k in a.only.split(",") if k),
+             parse_overrides(tuple(a.set), a.method, "nav2d"))
     except ConfigError as e:
         raise SystemExit(f"bench: {e}") from None

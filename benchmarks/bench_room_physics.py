@@ -31,7 +31,7 @@ from mujoco import mjx
 
 from envs_mjx.rooms.room import ROBOTS, Room
 from benchmarks import bench_rooms
-from hasd_jax.config import ROOM_LS_ITERATIONS
+from hasd_jax.presets import ROOM_LS_ITERATIONS
 
 
 def with_point_floor_contact(model: mujoco.MjModel) -> mujoco.MjModel:

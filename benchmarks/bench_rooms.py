@@ -5,7 +5,7 @@ Each timed call is one jitted `lax.scan` of `--steps-per-call` env steps (random
 apart. `--compile-workers 4` compiles the rows side by side first: on a GPU the slow robots take a
 minute each to compile and seconds to time. Prints a table and writes JSON to `--out`. The
 physics is what training steps: the robot's own integrator and the room presets' line-search cap of
-8 (`hasd_jax.config.ROOM_LS_ITERATIONS`); `--ls-iterations 50` is MuJoCo's default.
+8 (`hasd_jax.presets.ROOM_LS_ITERATIONS`); `--ls-iterations 50` is MuJoCo's default.
 
     python -m benchmarks.bench_rooms --out /tmp/bench_rooms.json               # GPU: all robots, 1 and 256 envs
     python -m benchmarks.bench_rooms --quick --out /tmp/bench_rooms.json       # CPU smoke: Point and Car, 1 and 16 envs
@@ -28,7 +28,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 from envs_mjx import make  # noqa: E402
 from envs_mjx.rooms.room import INTEGRATORS, ROBOTS  # noqa: E402
-from hasd_jax.config import ROOM_LS_ITERATIONS  # noqa: E402
+from hasd_jax.presets import ROOM_LS_ITERATIONS  # noqa: E402
 
 ROOMS = ("hazard_room", "push_room")
 

@@ -21,7 +21,7 @@ import time
 import jax
 
 from hasd_jax import sharding
-from hasd_jax.cli import parse_numbers, parse_overrides
+from hasd_jax.overrides import parse_numbers, parse_overrides
 from hasd_jax.config import make_config
 from hasd_jax.train import make_trainer, run_inputs
 
@@ -109,4 +109,4 @@ if __name__ == "__main__":
     a = p.parse_args()
     sharding.maybe_initialize_distributed()
     main(a.preset, a.seeds, parse_numbers(a.alphas, "alphas"), a.steps, a.devices, not a.no_baseline, a.out,
-         parse_overrides(tuple(a.set)))
+         parse_overrides(tuple(a.set), "hasd", "nav2d"))

@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> dict:
     import jax.numpy as jnp
 
     from benchmarks.bench import bare_tqc_loop
-    from hasd_jax.cli import parse_overrides
+    from hasd_jax.overrides import parse_overrides
     from hasd_jax.config import ConfigError, make_config
     from hasd_jax.train import make_trainer, run_inputs
 
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> dict:
     abstract = lambda t: jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), t)  # noqa: E731
     try:
         cfg = make_config(a.env, a.method, a.preset, seeds=a.runs,
-                          **{"sac.learning_starts": 1000, **parse_overrides(tuple(a.set))})
+                          **{"sac.learning_starts": 1000, **parse_overrides(tuple(a.set), a.method, a.env)})
     except ConfigError as e:
         raise SystemExit(f"gpu_kernels: {e}") from None
     tr = make_trainer(cfg)

@@ -261,11 +261,11 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--steps", type=int, default=300, help="traced scan steps (rounded to whole episodes)")
     p.add_argument("--keep-trace", default=None, help="folder for the raw traces (else a temporary one)")
     a = p.parse_args(argv)
-    from hasd_jax.cli import parse_overrides
+    from hasd_jax.overrides import parse_overrides
     from hasd_jax.config import ConfigError
 
     try:
-        res = profile(a.env, a.method, a.preset, a.runs, a.steps, a.keep_trace, **parse_overrides(tuple(a.set)))
+        res = profile(a.env, a.method, a.preset, a.runs, a.steps, a.keep_trace, **parse_overrides(tuple(a.set), a.method, a.env))
     except ConfigError as e:
         raise SystemExit(f"profile_step: {e}") from None
     _print(res)

@@ -1,5 +1,6 @@
-"""What the experiments share: configs at a scale, training or reusing a group and its rows, stored
-evaluations, the skills figure, CSV files and the results folder with its command.txt.
+"""What the experiments share: their command line's common flags, configs at a scale, training or
+reusing a group and its rows, stored evaluations, the skills figure, CSV files and the results folder
+with its command.txt.
 
 Experiments of one scale share their run groups under <runs>/experiments/<scale>/: a group already
 trained with the same config is re-evaluated, not retrained (nav2d_pareto after nav2d_skill_sets
@@ -11,7 +12,8 @@ import argparse
 import csv
 import os
 import shlex
-from typing import Any
+import sys
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -21,12 +23,14 @@ from hasd_jax.labeling.learned import teacher_for
 from hasd_jax.methods import get_method
 from hasd_jax.rundir import RunDir
 
-SCALES = ("smoke", "quick", "fast", "paper")
+PRESET_SCALES = ("smoke", "quick", "fast", "paper")  # the smoke scale and the three presets
+PRESET_SEEDS = {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}  # --seeds' default at each of them
+SEEDS_HELP = "default: 1 (smoke), 2 (quick), 5 (fast, paper)"
 # The smoke scale (minutes, for the tests): the quick preset shrunk to these (Nav2D's values).
-SMOKE = {"sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden": (32, 32), "sac.batch_size": 64,
-         "sac.learning_starts": 1000, "feedback.start": 1500, "feedback.frequency": 600, "feedback.sessions": 4,
-         "feedback.queries": 16, "feedback.max_epochs": 10, "chunk": 6000, "buffer_size": 100_000,
-         "eval_skills": 100}
+NAV2D_SMOKE = {"sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden": (32, 32),
+               "sac.batch_size": 64, "sac.learning_starts": 1000, "feedback.start": 1500, "feedback.frequency": 600,
+               "feedback.sessions": 4, "feedback.queries": 16, "feedback.max_epochs": 10, "chunk": 6000,
+               "buffer_size": 100_000, "eval_skills": 100}
 SMOKE_STEPS = 4800
 # CDP asks all its labels before its switch (smoke: 600..1800, switch at 2400 of 4800 steps).
 CDP_SMOKE = {"feedback.start": 600, "feedback.frequency": 400, "cdp.switch": 2400, "cdp.fit_samples": 4000}
@@ -41,7 +45,8 @@ def scale_config(scale: str, env: str, method: str, seeds: int, steps: int | Non
         if steps is not None:
             raise ValueError("--steps applies to the quick, fast and paper scales (smoke has its own)")
         if smoke is None:
-            smoke = {"steps": SMOKE_STEPS, "num_envs": 8, **SMOKE, **(CDP_SMOKE if get_method(method).goals else {})}
+            smoke = {"steps": SMOKE_STEPS, "num_envs": 8, **NAV2D_SMOKE,
+                     **(CDP_SMOKE if get_method(method).goals else {})}
         return make_config(env, method, "quick", seeds=seeds, **{**smoke, **overrides})
     return make_config(env, method, scale, seeds=seeds, **({"steps": steps} if steps else {}), **overrides)
 
@@ -80,8 +85,8 @@ def train_eval(out: str, tag: str, cfg: TrainConfig, alphas: tuple[float, ...] |
 
 def stored_eval(out: str, tag: str, cfg: TrainConfig, alphas: tuple[float, ...] | None = None) -> list[dict]:
     """`train_eval`'s rows from a group trained and evaluated earlier, read from its runs' stored
-    evaluations instead of re-evaluated: for groups trained on a GPU whose checkpoints did not come
-    back. Never trains; a group that is missing, unfinished, made with another config or evaluated
+    evaluations instead of re-evaluated: for groups trained on another machine (a GPU) whose checkpoints
+    stay there. Never trains; a group that is missing, unfinished, made with another config or evaluated
     without one of `alphas` is a ConfigError naming it."""
     rd = RunDir.for_group(out, cfg, tag)
     if not trained(rd, cfg):
@@ -138,7 +143,7 @@ def write_csv(path: str, rows: list[dict]) -> None:
 
 def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
     """One skills panel per row (its first-seed rollouts, filtered by alpha where given). Groups read
-    with --stored-evals have no rollouts here (they stayed on the GPU machine); their runs' own
+    with --stored-evals have no rollouts here (they stay on the machine that trained them); their runs' own
     skills plots are tiled instead, one per run."""
     import envs_mjx
 
@@ -165,21 +170,73 @@ def skills_panels(path: str, rows: list[dict], title_key: str) -> None:
     plots.skills_figure(path, panels, room)
 
 
+# ------------------------------------------------------------------------------------------- command lines
+
+def own_argv(name: str, argv: Sequence[str] | None) -> list[str]:
+    """An experiment's command line starting with its name, as the registry passes it and command.txt
+    records it; `python -m experiments.<module>` (sys.argv) may leave the name out."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return argv if argv[:1] == [name] else [name, *argv]
+
+
+def parser(name: str, description: str | None, prog: str = "experiments", scales: Sequence[str] = (), *,
+           scale_help: str | None = None, seeds_help: str | None = SEEDS_HELP, steps_help: str | None = None,
+           results_help: str | None = None) -> argparse.ArgumentParser:
+    """`python -m <prog> NAME [flags]`, to parse the flags after the name. With `scales`, the flags every
+    training experiment has (--scale, --seeds, --results, --runs, --steps), so each adds only its own."""
+    p = argparse.ArgumentParser(prog=f"python -m {prog} {name}", description=description,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.set_defaults(name=name)
+    if scales:
+        p.add_argument("--scale", default="quick", choices=scales, help=scale_help)
+        p.add_argument("--seeds", type=int, default=None, help=seeds_help)
+        p.add_argument("--results", default=None, help=results_help)
+        p.add_argument("--runs", default="runs")
+        p.add_argument("--steps", type=int, default=None, help=steps_help)
+    return p
+
+
+def add_stored_evals(p: argparse.ArgumentParser, help_text: str) -> None:
+    """--stored-evals: the experiment reads its groups' stored evaluations (`stored_eval`), never trains."""
+    p.add_argument("--stored-evals", action="store_true", help=help_text)
+
+
+def module_command(argv: Sequence[str] | None, prog: str, commands: Sequence[Callable[..., int]]) -> int:
+    """`python -m experiments.<module> NAME [flags]` for a module of several experiments: the command
+    (a function named as its experiment) that NAME names, given the whole command line."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    by_name = {f.__name__: f for f in commands}
+    p = argparse.ArgumentParser(prog=f"python -m {prog}", description="NAME --help gives its flags")
+    p.add_argument("name", choices=by_name, metavar="NAME", help=", ".join(by_name))
+    return by_name[p.parse_args(argv[:1]).name](argv, prog)
+
+
 def prepare_results(p: argparse.ArgumentParser, a: argparse.Namespace, prog: str, argv: list[str],
-                    suffix: str = "") -> tuple[int, str]:
-    """Shared by the experiment entry points: check --steps, resolve seeds and the results folder
-    (results/<name>/<scale>[_<k>k]), and record the exact command there. Returns (seeds, results)."""
+                    suffix: str = "", default_seeds: Mapping[str, int] = PRESET_SEEDS) -> tuple[int, str]:
+    """After `parser`'s flags are parsed: check --steps, resolve the seeds (`default_seeds` per scale)
+    and the results folder (results/<name>/<scale>[_<k>k]<suffix>), and record the exact command
+    there. Returns (seeds, results)."""
     if a.steps is not None and (a.steps <= 0 or a.scale == "smoke"):
         p.error("--steps must be positive and applies to the quick, fast and paper scales")
-    seeds = a.seeds or {"smoke": 1, "quick": 2, "fast": 5, "paper": 5}.get(a.scale, 2)
+    seeds = a.seeds or default_seeds[a.scale]
     tag = (a.scale if a.steps is None else f"{a.scale}_{a.steps // 1000}k") + suffix
-    results = a.results or os.path.join("results", a.name, tag)
+    return seeds, results_folder(a.results or os.path.join("results", a.name, tag), prog, argv)
+
+
+def results_folder(results: str, prog: str, argv: list[str]) -> str:
+    """Make the results folder and write the command that fills it into its command.txt."""
     os.makedirs(results, exist_ok=True)
     record_command(results, prog, argv)
-    return seeds, results
+    return results
 
 
 def record_command(results: str, prog: str, argv: list[str]) -> None:
     """results/.../command.txt: the exact command that wrote the folder."""
     with open(os.path.join(results, "command.txt"), "w") as f:
         f.write(f"python -m {prog} " + shlex.join(argv) + "\n")
+
+
+def error(e: Exception) -> int:
+    """How an experiment ends on bad input or a missing group: one line on stderr, exit code 2."""
+    print(f"error: {e}", file=sys.stderr)
+    return 2

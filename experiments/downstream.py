@@ -38,15 +38,19 @@ from typing import Sequence
 import jax
 import numpy as np
 
-from experiments.common import record_command, scale_config, write_csv
+from experiments import common
+from experiments.common import scale_config, write_csv
 from hasd_jax import downstream as ds
 from hasd_jax import evaluate, plots, runner
 from hasd_jax.config import ConfigError, validate
 from hasd_jax.rundir import RunDir, write_json
 
-EXPERIMENTS = ("nav2d_downstream",)
+NAME = "nav2d_downstream"
+DOWNSTREAM_SCALES = ds.SCALES  # the downstream presets' scales
 SKILL_ENV = "nav2d_random_start"
-METHODS = ("hasd", "lsd", "smerl_pbrl", "smerl", "diayn")  # the paper's table order
+TABLE_METHODS = ("hasd", "lsd", "smerl_pbrl", "smerl", "diayn")  # the paper's table order
+SKILL_METHODS = ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl")  # what --methods may name
+DOWNSTREAM_SEEDS = {"smoke": 1, "quick": 2, "paper": 9}  # --seeds' default: the paper's table has 9
 FIGURE_EPISODES = 12
 LABELS = {"hasd": "HaSD", "lsd": "LSD", "smerl_pbrl": "SMERL+PbRL", "smerl": "SMERL", "diayn": "DIAYN"}
 # The paper's table "Comparison of baselines ... performance scores and associated costs" (9 seeds).
@@ -266,54 +270,57 @@ def _parse_given(items: list[str]) -> dict[str, str]:
 
 
 def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=EXPERIMENTS)
-    p.add_argument("--scale", default="quick", choices=ds.SCALES)
-    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 9 (paper, as the table)")
-    p.add_argument("--results", default=None, help="default: results/nav2d_downstream/<scale>")
-    p.add_argument("--runs", default="runs")
-    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated, default: all five")
-    p.add_argument("--skills", action="append", default=[], metavar="METHOD=GROUP",
-                   help="take METHOD's skills from an existing run group (repeatable)")
-    p.add_argument("--unfinished-skills", action="store_true",
-                   help="take a --skills group's last checkpoint even if its run stopped short of its step count "
-                        "(e.g. cut by a time limit); metrics.csv's skill_steps records the step it reached")
-    p.add_argument("--reuse-skills", action="store_true", help="reuse this experiment's finished skill groups")
-    p.add_argument("--steps", type=int, default=None, help="meta-controller env steps (default: the scale's)")
-    p.add_argument("--skill-steps", type=int, default=None, help="skill-training env steps (default: the scale's)")
-    p.add_argument("--meta-seed", type=int, default=None,
-                   help="first meta-controller seed (default 0; run j of every method uses it + j, and it "
-                        "also draws the evaluation's starts and goals)")
-    a = p.parse_args(argv)
+    """`nav2d_downstream`'s command line (the module docstring)."""
+    argv = common.own_argv(NAME, argv)
+    a = _parser(prog).parse_args(argv[1:])
     try:
-        methods = tuple(m for m in a.methods.split(",") if m)
-        bad = [m for m in methods if m not in ("lsd", "hasd", "ahasd", "diayn", "smerl", "smerl_pbrl")]
-        if bad or not methods:
-            raise ConfigError(f"unknown method {bad[0] if bad else ''!r} in --methods")
-        if a.seeds is not None and a.seeds < 1:
-            raise ConfigError("--seeds must be >= 1")
-        if a.meta_seed is not None and a.meta_seed < 0:
-            raise ConfigError("--meta-seed must be >= 0")
-        if a.steps is not None and a.steps < 1 or a.skill_steps is not None and a.skill_steps < 1:
-            raise ConfigError("--steps and --skill-steps must be >= 1")
+        methods = _checked(a)
         given = _parse_given(a.skills)
-        seeds = a.seeds or {"smoke": 1, "quick": 2, "paper": 9}[a.scale]
-        results = a.results or os.path.join("results", a.name, a.scale)
-        os.makedirs(results, exist_ok=True)
-        record_command(results, prog, argv)
-        summary = experiment(a.scale, seeds, results, a.runs, methods, given, a.reuse_skills, a.steps,
-                             a.skill_steps, a.meta_seed, a.unfinished_skills)
+        results = common.results_folder(a.results or os.path.join("results", NAME, a.scale), prog, argv)
+        summary = experiment(a.scale, a.seeds or DOWNSTREAM_SEEDS[a.scale], results, a.runs, methods, given,
+                             a.reuse_skills, a.steps, a.skill_steps, a.meta_seed, a.unfinished_skills)
     except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return common.error(e)
     for r in summary:
         print(f"{r['method']:>10}  score {r['score']:5.1f} % +- {r['score_std']:4.1f}  cost {r['cost']:6.2f} "
               f"+- {r['cost_std']:5.2f}  rank {r['rank']:>9}   paper: {r.get('paper_score', '-')} % / "
               f"{r.get('paper_cost', '-')} / {r.get('paper_rank', '-')}")
     print(f"wrote {results}")
     return 0
+
+
+def _parser(prog: str) -> argparse.ArgumentParser:
+    p = common.parser(NAME, __doc__, prog, DOWNSTREAM_SCALES,
+                      seeds_help="default: 1 (smoke), 2 (quick), 9 (paper, as the table)",
+                      results_help="default: results/nav2d_downstream/<scale>",
+                      steps_help="meta-controller env steps (default: the scale's)")
+    p.add_argument("--methods", default=",".join(TABLE_METHODS), help="comma-separated, default: all five")
+    p.add_argument("--skills", action="append", default=[], metavar="METHOD=GROUP",
+                   help="take METHOD's skills from an existing run group (repeatable)")
+    p.add_argument("--unfinished-skills", action="store_true",
+                   help="take a --skills group's last checkpoint even if its run stopped short of its step count "
+                        "(e.g. cut by a time limit); metrics.csv's skill_steps records the step it reached")
+    p.add_argument("--reuse-skills", action="store_true", help="reuse this experiment's finished skill groups")
+    p.add_argument("--skill-steps", type=int, default=None, help="skill-training env steps (default: the scale's)")
+    p.add_argument("--meta-seed", type=int, default=None,
+                   help="first meta-controller seed (default 0; run j of every method uses it + j, and it "
+                        "also draws the evaluation's starts and goals)")
+    return p
+
+
+def _checked(a: argparse.Namespace) -> tuple[str, ...]:
+    """The methods of --methods, once every number flag is in range (a ConfigError names the first that is not)."""
+    methods = tuple(m for m in a.methods.split(",") if m)
+    bad = [m for m in methods if m not in SKILL_METHODS]
+    if bad or not methods:
+        raise ConfigError(f"unknown method {bad[0] if bad else ''!r} in --methods")
+    if a.seeds is not None and a.seeds < 1:
+        raise ConfigError("--seeds must be >= 1")
+    if a.meta_seed is not None and a.meta_seed < 0:
+        raise ConfigError("--meta-seed must be >= 0")
+    if a.steps is not None and a.steps < 1 or a.skill_steps is not None and a.skill_steps < 1:
+        raise ConfigError("--steps and --skill-steps must be >= 1")
+    return methods
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ on a CPU) and `paper` (a GPU).
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from typing import Any, Callable
@@ -25,11 +24,14 @@ import numpy as np
 
 from experiments import common
 from hasd_jax import plots
-from hasd_jax.cli import parse_numbers
 from hasd_jax.config import ConfigError, TrainConfig
+from hasd_jax.overrides import parse_numbers, parse_overrides
 from hasd_jax.rundir import RunDir
 
 NAME = "nav2d_collapse"
+TESTBED_SCALES = ("smoke", "quick", "testbed", "paper")  # the testbed in the fast preset's place
+TESTBED_SEEDS = {"smoke": 1, "quick": 2, "testbed": 2, "paper": 2}  # --seeds' default at each
+TESTBED_SEEDS_HELP = "default: 1 (smoke), 2 (quick, testbed, paper)"
 
 Overrides = Callable[[TrainConfig], dict[str, Any]]
 
@@ -186,40 +188,28 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
 
 
 def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=(NAME,))
-    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "testbed", "paper"))
-    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick, testbed, paper)")
-    p.add_argument("--steps", type=int, default=None)
+    """`nav2d_collapse`'s command line (the module docstring)."""
+    argv = common.own_argv(NAME, argv)
+    p = common.parser(NAME, __doc__, prog, TESTBED_SCALES, seeds_help=TESTBED_SEEDS_HELP)
     p.add_argument("--variants", default=",".join(VARIANTS),
                    help=f"comma-separated, of {','.join(VARIANTS)} or key=value of {','.join(PARAMETERS)}; a+b combines")
     p.add_argument("--alphas", default="0,0.2")
     p.add_argument("--set", nargs="*", default=[], help="overrides for every variant: feedback.query_window=0 ...")
-    p.add_argument("--results", default=None)
-    p.add_argument("--runs", default="runs")
-    p.add_argument("--stored-evals", action="store_true", help="read stored evaluations, never train")
-    a = p.parse_args(argv)
+    common.add_stored_evals(p, "read stored evaluations, never train")
+    a = p.parse_args(argv[1:])
     variants = tuple(v.strip() for v in a.variants.split(",") if v.strip())
-    bad = [v for v in variants if not all(_known(part) for part in v.split("+"))]
-    if bad or not variants:
+    if not variants or not all(_known(part) for v in variants for part in v.split("+")):
         p.error(f"--variants must name some of {','.join(VARIANTS)}, got {a.variants!r}")
-    from hasd_jax.cli import parse_overrides
-
     try:
         alphas = parse_numbers(a.alphas, "--alphas")
-        extra = parse_overrides(tuple(a.set))
+        extra = parse_overrides(tuple(a.set), "hasd", "nav2d")  # every variant's group
     except ConfigError as e:
         p.error(str(e))
-    if a.seeds is None:
-        a.seeds = 1 if a.scale == "smoke" else 2
-    seeds, results = common.prepare_results(p, a, prog, argv)
+    seeds, results = common.prepare_results(p, a, prog, argv, default_seeds=TESTBED_SEEDS)
     try:
         experiment(a.scale, seeds, results, a.runs, a.steps, variants, alphas, extra, a.stored_evals)
     except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return common.error(e)
     print(f"wrote {results}")
     return 0
 

@@ -25,11 +25,11 @@ import jax
 import numpy as np
 
 from experiments import common
-from experiments.nav2d_collapse import TESTBED
+from experiments.nav2d_collapse import TESTBED, TESTBED_SCALES, TESTBED_SEEDS, TESTBED_SEEDS_HELP
 from hasd_jax import downstream as ds
 from hasd_jax import plots, reward_scale, runner
-from hasd_jax.cli import parse_numbers, parse_overrides
 from hasd_jax.config import ConfigError, TrainConfig, sweep_variants
+from hasd_jax.overrides import parse_numbers, parse_overrides
 from hasd_jax.rundir import RunDir, write_json
 
 NAME = "nav2d_scale"
@@ -38,7 +38,7 @@ DIRECTION_ALPHAS = (0.0, 0.2)
 THRESHOLDS = (0.5, 0.6, 0.7)  # tau of the threshold mode: one group, the taus as per-run variants
 PAPER_ALPHA = 0.2
 RANDOM_START_ENV = "nav2d_random_start"
-# the fidelity issue's bars: HaSD at alpha 0.2 against LSD, its probe, alpha-HaSD's monotone front
+# the fidelity checks' bars: HaSD at alpha 0.2 against LSD, its probe, alpha-HaSD's monotone front
 COVERAGE_RATIO, HAZARD_RATIO = 0.9, 0.6
 PROBE_HEADINGS, PROBE_HAZARD_SHARE = 60, 0.10
 FRONT_RANK, FRONT_ALPHA0_COVERAGE = 0.9, 0.95
@@ -251,13 +251,34 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
 
 
 def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=(NAME,))
-    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "testbed", "paper"))
-    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick, testbed, paper)")
-    p.add_argument("--steps", type=int, default=None)
+    """`nav2d_scale`'s command line (the module docstring)."""
+    argv = common.own_argv(NAME, argv)
+    p = _parser(prog)
+    a = p.parse_args(argv[1:])
+    modes = tuple(m.strip() for m in a.modes.split(",") if m.strip())
+    if not modes or any(m not in reward_scale.MODES for m in modes):
+        p.error(f"--modes must name some of {','.join(reward_scale.MODES)}, got {a.modes!r}")
+    try:
+        alphas = parse_numbers(a.alphas, "--alphas")
+        directions = parse_numbers(a.direction_alphas, "--direction-alphas") or ()
+        thresholds = parse_numbers(a.thresholds, "--thresholds") or ()
+        extra = parse_overrides(tuple(a.set), "hasd", "nav2d")  # typed as HaSD's fields, which LSD's share
+    except ConfigError as e:
+        p.error(str(e))
+    if not alphas:
+        p.error("--alphas must not be empty")
+    seeds, results = common.prepare_results(p, a, prog, argv, default_seeds=TESTBED_SEEDS)
+    try:
+        experiment(a.scale, seeds, results, a.runs, a.steps, modes, alphas, directions, not a.no_ahasd, extra,
+                   a.stored_evals, thresholds, not a.no_lsd)
+    except ConfigError as e:
+        return common.error(e)
+    print(f"wrote {results}")
+    return 0
+
+
+def _parser(prog: str) -> argparse.ArgumentParser:
+    p = common.parser(NAME, __doc__, prog, TESTBED_SCALES, seeds_help=TESTBED_SEEDS_HELP)
     p.add_argument("--modes", default=",".join(reward_scale.MODES), help="comma-separated scale modes")
     p.add_argument("--alphas", default=",".join(f"{a:g}" for a in ALPHAS))
     p.add_argument("--direction-alphas", default=",".join(f"{a:g}" for a in DIRECTION_ALPHAS),
@@ -267,33 +288,8 @@ def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
     p.add_argument("--thresholds", default=",".join(f"{t:g}" for t in THRESHOLDS),
                    help="the threshold mode's taus, per-run variants of one group ('' for the preset's)")
     p.add_argument("--set", nargs="*", default=[], help="overrides for every group: skill.dsd_scale=2 ...")
-    p.add_argument("--results", default=None)
-    p.add_argument("--runs", default="runs")
-    p.add_argument("--stored-evals", action="store_true", help="read stored evaluations, never train")
-    a = p.parse_args(argv)
-    modes = tuple(m.strip() for m in a.modes.split(",") if m.strip())
-    if not modes or any(m not in reward_scale.MODES for m in modes):
-        p.error(f"--modes must name some of {','.join(reward_scale.MODES)}, got {a.modes!r}")
-    try:
-        alphas = parse_numbers(a.alphas, "--alphas")
-        directions = parse_numbers(a.direction_alphas, "--direction-alphas") or ()
-        thresholds = parse_numbers(a.thresholds, "--thresholds") or ()
-        extra = parse_overrides(tuple(a.set))
-    except ConfigError as e:
-        p.error(str(e))
-    if not alphas:
-        p.error("--alphas must not be empty")
-    if a.seeds is None:
-        a.seeds = 1 if a.scale == "smoke" else 2
-    seeds, results = common.prepare_results(p, a, prog, argv)
-    try:
-        experiment(a.scale, seeds, results, a.runs, a.steps, modes, alphas, directions, not a.no_ahasd, extra,
-                   a.stored_evals, thresholds, not a.no_lsd)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(f"wrote {results}")
-    return 0
+    common.add_stored_evals(p, "read stored evaluations, never train")
+    return p
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ the table prints each one beside its verdict.
 """
 from __future__ import annotations
 
-import argparse
 import glob
 import math
 import os
@@ -22,7 +21,7 @@ import sys
 from dataclasses import dataclass
 from typing import Any, Union
 
-from experiments import results_io
+from experiments import common, results_io
 from experiments.downstream import PAPER_TABLE
 
 NAME = "paper_claims"
@@ -316,18 +315,13 @@ def render(root: str = results_io.RESULTS, docs: str = "docs", claims: tuple[Cla
 
 def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
     """Print the claims table (Markdown) from the result folders under --results."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == [NAME]:  # under the one entry, `python -m experiments paper_claims ...`
-        argv = argv[1:]
-    p = argparse.ArgumentParser(prog=f"python -m {prog} {NAME}", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = common.parser(NAME, __doc__, prog)
     p.add_argument("--results", default=results_io.RESULTS)
-    a = p.parse_args(argv)
+    a = p.parse_args(common.own_argv(NAME, argv)[1:])
     try:
         print("\n".join(render(a.results)))
     except results_io.ManifestError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return common.error(e)
     return 0
 
 

@@ -38,10 +38,11 @@ import numpy as np
 
 from envs_mjx import teachers
 from envs_mjx.geometry import in_hazard
-from experiments.common import prepare_results, scale_config, train_eval, write_csv
+from experiments import common
+from experiments.common import PRESET_SCALES, prepare_results, scale_config, train_eval, write_csv
 from hasd_jax import preference, replay, runner
-from hasd_jax.cli import parse_overrides
 from hasd_jax.config import ConfigError
+from hasd_jax.overrides import parse_overrides
 
 NAME = "nav2d_random_start_reward"
 VARIANTS = {  # variant: (env, method)
@@ -168,23 +169,31 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
 
 
 def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] != [NAME]:
-        argv = [NAME] + argv
-    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=(NAME,))
-    p.add_argument("--scale", default="quick", choices=("smoke", "quick", "fast", "paper"))
-    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")
-    p.add_argument("--results", default=None, help=f"default: results/{NAME}/<scale>")
-    p.add_argument("--runs", default="runs")
-    p.add_argument("--steps", type=int, default=None, help="env steps per run instead of the preset's")
+    """`nav2d_random_start_reward`'s command line (the module docstring)."""
+    argv = common.own_argv(NAME, argv)
+    p = common.parser(NAME, __doc__, prog, PRESET_SCALES, results_help=f"default: results/{NAME}/<scale>",
+                      steps_help="env steps per run instead of the preset's")
     p.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {', '.join(VARIANTS)}")
     p.add_argument("--set", nargs="*", default=(), metavar="KEY=VALUE",
                    help="config overrides for every variant, as train's --set; needs --tag")
     p.add_argument("--tag", default="", help="names the overridden groups (<method>_<tag>) and the results "
                                              "(results/<name>/<scale>_<tag>)")
-    a = p.parse_args(argv)
+    a = p.parse_args(argv[1:])
+    variants, overrides = _options(p, a)
+    seeds, results = prepare_results(p, a, prog, argv, suffix=f"_{a.tag}" if a.tag else "")
+    try:
+        summary = experiment(a.scale, seeds, results, a.runs, a.steps, variants, overrides, a.tag)
+    except ConfigError as e:
+        return common.error(e)
+    for s in summary:
+        print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in s.items()
+                       if not k.endswith("_std")), flush=True)
+    print(f"wrote {results}")
+    return 0
+
+
+def _options(p: argparse.ArgumentParser, a: argparse.Namespace) -> tuple[tuple[str, ...], dict]:
+    """--variants, --set and --tag checked (an argparse error otherwise): the variants and the overrides."""
     variants = tuple(v for v in a.variants.split(",") if v)
     bad = [v for v in variants if v not in VARIANTS]
     if bad or not variants:
@@ -194,20 +203,9 @@ def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
     if a.tag and not a.tag.replace("_", "").replace("-", "").isalnum():
         p.error(f"--tag must be letters, digits, '-' or '_', got {a.tag!r}")
     try:
-        overrides = parse_overrides(tuple(a.set))
+        return variants, parse_overrides(tuple(a.set), "hasd", "nav2d_random_start")  # as HaSD's fields
     except ConfigError as e:
         p.error(str(e))
-    seeds, results = prepare_results(p, a, prog, argv, suffix=f"_{a.tag}" if a.tag else "")
-    try:
-        summary = experiment(a.scale, seeds, results, a.runs, a.steps, variants, overrides, a.tag)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    for s in summary:
-        print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in s.items()
-                       if not k.endswith("_std")), flush=True)
-    print(f"wrote {results}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ A manifest's optional keys: `notes` (short statements about the result), `tables
 """
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import glob
 import json
@@ -25,7 +24,7 @@ import subprocess
 import sys
 from typing import Any, Mapping, Sequence
 
-from experiments import paper_claims
+from experiments import common, paper_claims
 from experiments.results_io import (REQUIRED, RESULTS, ManifestError, anchor, dig, fmt, folder_id,  # noqa: F401
                                     load_manifest, manifest_problems, md_table, parse_cell, read_csv, read_json,
                                     result_folders)
@@ -251,18 +250,15 @@ def write_manifest(folder: str, device: str, command: Sequence[str] | None = Non
 # ------------------------------------------------------------------------------------------- CLI
 
 def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == [NAME]:  # under the one entry, `python -m experiments report ...`
-        argv = argv[1:]
-    p = argparse.ArgumentParser(prog=f"python -m {prog} {NAME}", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    """`report`'s command line (the module docstring): write docs/results.md, check it, or write a manifest."""
+    p = common.parser(NAME, __doc__, prog)
     p.add_argument("--results", default=RESULTS)
     p.add_argument("--out", default=OUT)
     p.add_argument("--check", action="store_true", help="exit 1 if --out is not what the results give now")
     p.add_argument("--manifest", metavar="FOLDER", help="write FOLDER/manifest.json for a new result instead")
     p.add_argument("--device", help="with --manifest: the card or CPU the result ran on")
     p.add_argument("--command", action="append", help="with --manifest: a command that made it (repeatable)")
-    a = p.parse_args(argv)
+    a = p.parse_args(common.own_argv(NAME, argv)[1:])
     try:
         if a.manifest:
             if not a.device:
@@ -271,8 +267,7 @@ def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
             return 0
         text = render_report(a.results, os.path.dirname(a.out) or ".")
     except ManifestError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return common.error(e)
     if a.check:
         current = open(a.out).read() if os.path.isfile(a.out) else ""
         if current != text:

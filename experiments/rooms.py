@@ -16,7 +16,7 @@ Run groups live under <runs>/experiments/<scale>/ and are reused (experiments/co
 """
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
 import sys
 from typing import Any
@@ -24,62 +24,70 @@ from typing import Any
 import numpy as np
 
 from envs_mjx.rooms.room import ROBOTS
-from experiments.common import SCALES, prepare_results, scale_config, train_eval, write_csv
-from hasd_jax import evaluate, plots
+from experiments import common
+from experiments.common import PRESET_SCALES, prepare_results, scale_config, train_eval, write_csv
+from hasd_jax import metrics, plots
 
-EXPERIMENTS = ("hazard_room_pareto", "push_room_box_coverage")
 HASD_ALPHA = 0.2  # HaSD's fixed alpha (the paper's Nav2D value; it states none for the rooms)
 # CPU-sized runs for the tests: a few thousand env steps, tiny nets, two feedback sessions.
-SMOKE = {"steps": 3200, "num_envs": 4, "chunk": 1600, "eval_skills": 8, "buffer_size": 20_000,
-         "sac.learning_starts": 800, "feedback.start": 1600, "feedback.frequency": 800, "feedback.sessions": 2,
-         "feedback.queries": 8, "sac.hidden": (32, 32), "skill.phi_hidden": (32, 32), "feedback.hidden": (32, 32)}
+ROOM_SMOKE = {"steps": 3200, "num_envs": 4, "chunk": 1600, "eval_skills": 8, "buffer_size": 20_000,
+              "sac.learning_starts": 800, "feedback.start": 1600, "feedback.frequency": 800, "feedback.sessions": 2,
+              "feedback.queries": 8, "sac.hidden": (32, 32), "skill.phi_hidden": (32, 32),
+              "feedback.hidden": (32, 32)}
 # Push-Room's episodes are 400 steps (1600 env steps at 4 envs) and sessions fall on episode ends.
-SMOKE_PUSH = {"steps": 4800, "feedback.frequency": 1600}
+PUSH_ROOM_SMOKE = {"steps": 4800, "feedback.frequency": 1600}
 
 
 def room_config(scale: str, env: str, method: str, seeds: int, steps: int | None = None, **overrides: Any):
-    """The scale's preset for one room x robot (smoke: the quick preset shrunk to SMOKE)."""
-    smoke = {**SMOKE, **SMOKE_PUSH} if env.startswith("push_room") else SMOKE
+    """The scale's preset for one room x robot (smoke: the quick preset shrunk to ROOM_SMOKE)."""
+    smoke = {**ROOM_SMOKE, **PUSH_ROOM_SMOKE} if env.startswith("push_room") else ROOM_SMOKE
     return scale_config(scale, env, method, seeds, steps, smoke=smoke, **overrides)
 
 
-def _label_lsd(rows: list[dict]) -> list[dict]:
-    """The HaSD group's alpha = 0 run is LSD (same reward); label it so."""
-    for r in rows:
-        if r["method"] == "hasd" and r["alpha"] == 0.0:
-            r["method"] = "lsd"
-    return rows
+@dataclasses.dataclass(frozen=True)
+class RoomGroups:
+    """The run groups of one room experiment: each robot's, under <runs>/experiments/<scale>/."""
+    out: str
+    robots: tuple[str, ...]
+    scale: str
+    seeds: int
+    steps: int | None = None
+
+    def rows(self, tag: str, env: str, method: str, **overrides: Any) -> list[dict]:
+        return train_eval(self.out, tag, room_config(self.scale, env, method, self.seeds, self.steps, **overrides))
+
+    def lsd_and_hasd(self, env: str) -> list[dict]:
+        """One HaSD group at alpha 0 and HASD_ALPHA; its alpha = 0 run is LSD (same reward), labelled so."""
+        rows = self.rows("lsd_hasd", env, "hasd", alphas=(0.0, HASD_ALPHA))
+        for r in rows:
+            if r["method"] == "hasd" and r["alpha"] == 0.0:
+                r["method"] = "lsd"
+        return rows
 
 
-def lsd_and_hasd(out: str, env: str, scale: str, seeds: int, steps: int | None) -> list[dict]:
-    cfg = room_config(scale, env, "hasd", seeds, steps, alphas=(0.0, HASD_ALPHA))
-    return _label_lsd(train_eval(out, "lsd_hasd", cfg))
-
-
-def hazard_room_pareto(out: str, robots: tuple[str, ...], scale: str, seeds: int, steps: int | None):
+def hazard_room_rows(g: RoomGroups) -> tuple[list[dict], list[dict]]:
+    """Per robot: LSD and HaSD, alpha-HaSD, SMERL+PbRL on Point; the rows and each seed's hypervolume."""
     rows, hv_rows = [], []
-    for robot in robots:
+    for robot in g.robots:
         env = f"hazard_room_{robot}"
-        got = lsd_and_hasd(out, env, scale, seeds, steps)
-        got += train_eval(out, "ahasd", room_config(scale, env, "ahasd", seeds, steps))
+        got = g.lsd_and_hasd(env) + g.rows("ahasd", env, "ahasd")
         if robot == "point":
-            got += train_eval(out, "smerl_pbrl", room_config(scale, env, "smerl_pbrl", seeds, steps))
+            got += g.rows("smerl_pbrl", env, "smerl_pbrl")
         for r in got:
             r["robot"] = robot
             r["label"] = r["method"] if r["method"] != "ahasd" else f"a-HaSD {r['alpha']:g}"
         rows += got
         for seed in sorted({r["seed"] for r in got}):
             pts = [(r["alignment_norm"], r["coverage_norm"]) for r in got if r["seed"] == seed]
-            hv_rows.append({"robot": robot, "seed": seed, "hypervolume": evaluate.hypervolume_2d(pts)})
+            hv_rows.append({"robot": robot, "seed": seed, "hypervolume": metrics.hypervolume_2d(pts)})
     return rows, hv_rows
 
 
-def push_room_box_coverage(out: str, robots: tuple[str, ...], scale: str, seeds: int, steps: int | None):
+def push_room_rows(g: RoomGroups) -> tuple[list[dict], list[dict]]:
+    """Per robot: LSD and HaSD; the rows and the box coverage of each method over seeds."""
     rows, summary = [], []
-    for robot in robots:
-        got = lsd_and_hasd(out, f"push_room_{robot}", scale, seeds, steps)
-        for r in got:
-            r["robot"] = robot
+    for robot in g.robots:
+        got = [dict(r, robot=robot) for r in g.lsd_and_hasd(f"push_room_{robot}")]
         rows += got
         for m in ("lsd", "hasd"):
             cov = np.array([r["coverage"] for r in got if r["method"] == m], float)
@@ -99,7 +107,7 @@ def pareto_panels(path: str, rows: list[dict], hv_rows: list[dict]) -> None:
         for lab in dict.fromkeys(r["label"] for r in rr):
             pts = [(r["alignment_norm"], r["coverage_norm"]) for r in rr if r["label"] == lab]
             ax.scatter(*zip(*pts), label=str(lab), s=22)
-        front = evaluate.pareto_front([(r["alignment_norm"], r["coverage_norm"]) for r in rr])
+        front = metrics.pareto_front([(r["alignment_norm"], r["coverage_norm"]) for r in rr])
         ax.plot(front[:, 0], front[:, 1], "k--", lw=1)
         hv = np.mean([h["hypervolume"] for h in hv_rows if h["robot"] == robot])
         ax.set_title(f"Hazard-Room {robot} (HV {hv:.3f} per seed)", fontsize=9)
@@ -130,41 +138,48 @@ def box_coverage_bars(path: str, summary: list[dict]) -> None:
     plots._save(fig, path)
 
 
-def experiment(name: str, scale: str, seeds: int, results: str, runs: str, robots: tuple[str, ...],
-               steps: int | None = None) -> list[dict]:
-    out = os.path.join(runs, "experiments", scale)
-    if name == "hazard_room_pareto":
-        rows, hv_rows = hazard_room_pareto(out, robots, scale, seeds, steps)
-        pareto_panels(os.path.join(results, "figure.png"), rows, hv_rows)
-        write_csv(os.path.join(results, "hypervolume.csv"), hv_rows)
-    elif name == "push_room_box_coverage":
-        rows, summary = push_room_box_coverage(out, robots, scale, seeds, steps)
-        box_coverage_bars(os.path.join(results, "figure.png"), summary)
-        write_csv(os.path.join(results, "box_coverage.csv"), summary)
-    else:
-        raise ValueError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
-    write_csv(os.path.join(results, "metrics.csv"), rows)
-    return rows
+def hazard_room_pareto(argv: list[str] | None = None, prog: str = "experiments") -> int:
+    groups, results = _room_command("hazard_room_pareto", argv, prog)
+    rows, hv_rows = hazard_room_rows(groups)
+    pareto_panels(os.path.join(results, "figure.png"), rows, hv_rows)
+    write_csv(os.path.join(results, "hypervolume.csv"), hv_rows)
+    return _wrote(results, rows)
+
+
+def push_room_box_coverage(argv: list[str] | None = None, prog: str = "experiments") -> int:
+    groups, results = _room_command("push_room_box_coverage", argv, prog)
+    rows, summary = push_room_rows(groups)
+    box_coverage_bars(os.path.join(results, "figure.png"), summary)
+    write_csv(os.path.join(results, "box_coverage.csv"), summary)
+    return _wrote(results, rows)
+
+
+ROOM_COMMANDS = (hazard_room_pareto, push_room_box_coverage)
 
 
 def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(prog=f"python -m {prog}", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=EXPERIMENTS)
-    p.add_argument("--scale", default="quick", choices=SCALES)
+    """`python -m experiments.rooms NAME [flags]`: the command of NAME, one of ROOM_COMMANDS."""
+    return common.module_command(argv, prog, ROOM_COMMANDS)
+
+
+def _room_command(name: str, argv: list[str] | None, prog: str) -> tuple[RoomGroups, str]:
+    """A room experiment's command line, the shared flags and --robots: its groups and results folder."""
+    argv = common.own_argv(name, argv)
+    p = common.parser(name, __doc__, prog, PRESET_SCALES,
+                      steps_help="env steps per run instead of the preset's",
+                      results_help="default: results/<name>/<scale>[_<k>k]")
     p.add_argument("--robots", default=None, help=f"comma-separated, default: all ({','.join(ROBOTS)}); smoke: point")
-    p.add_argument("--seeds", type=int, default=None, help="default: 1 (smoke), 2 (quick), 5 (fast, paper)")
-    p.add_argument("--steps", type=int, default=None, help="env steps per run instead of the preset's")
-    p.add_argument("--results", default=None, help="default: results/<name>/<scale>[_<k>k]")
-    p.add_argument("--runs", default="runs")
-    a = p.parse_args(argv)
+    a = p.parse_args(argv[1:])
     robots = tuple(a.robots.split(",")) if a.robots else (("point",) if a.scale == "smoke" else ROBOTS)
     bad = [r for r in robots if r not in ROBOTS]
     if bad:
         p.error(f"unknown robot {bad[0]!r}; choose from {', '.join(ROBOTS)}")
     seeds, results = prepare_results(p, a, prog, argv)
-    experiment(a.name, a.scale, seeds, results, a.runs, robots, a.steps)
+    return RoomGroups(os.path.join(a.runs, "experiments", a.scale), robots, a.scale, seeds, a.steps), results
+
+
+def _wrote(results: str, rows: list[dict]) -> int:
+    write_csv(os.path.join(results, "metrics.csv"), rows)
     print(f"wrote {results}")
     return 0
 

@@ -24,8 +24,9 @@ from typing import Sequence
 
 import numpy as np
 
+from hasd_jax import metrics
 from hasd_jax.errors import ConfigError
-from hasd_jax.rundir import RunDir
+from hasd_jax.rundir import RunDir, atomic_write
 
 GRID = tuple(round(0.05 * i, 2) for i in range(21))  # 0, 0.05, ..., 1
 METRICS = ("coverage", "coverage_norm", "alignment", "alignment_norm", "hazard_rate", "skills_in_hazard")
@@ -79,9 +80,7 @@ def mean_front(rows: Sequence[dict]) -> list[dict]:
 
 def pareto_mask(front: Sequence[dict], x: str = "coverage", y: str = "alignment") -> np.ndarray:
     """Which rows no other row dominates in (x, y), both maximised."""
-    from hasd_jax.evaluate import pareto_mask as mask
-
-    return mask([[r[x], r[y]] for r in front])
+    return metrics.pareto_mask([[r[x], r[y]] for r in front])
 
 
 def knee_index(front: Sequence[dict], x: str = "coverage", y: str = "alignment") -> int:
@@ -127,12 +126,10 @@ def alpha_range(alpha: float, trained: Sequence[float]) -> str:
 # A group over the grid
 def write_csv(path: str, rows: Sequence[dict]) -> None:
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as f:
+    with atomic_write(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, path)
 
 
 def read_csv(path: str) -> list[dict]:
@@ -146,7 +143,7 @@ def alpha_group(group: RunDir | str, alphas: Sequence[float] | None = None, pick
     and front.png and, with `pick`, pick_skills.png; returns {rows, front, trained, picked}."""
     import jax
 
-    from hasd_jax import evaluate, plots, runner
+    from hasd_jax import plots, rollouts, runner
     from hasd_jax.methods import get_method
 
     rd = RunDir.of(group)
@@ -167,15 +164,15 @@ def alpha_group(group: RunDir | str, alphas: Sequence[float] | None = None, pick
     if outside:
         print(f"warning: alphas {', '.join(f'{a:g}' for a in outside)} lie outside the trained range "
               f"[{min(trained):g}, {max(trained):g}]: extrapolated", file=sys.stderr)
-    actors = evaluate.host_actors(states)
-    rollout = evaluate.make_rollout(trainer)
+    actors = rollouts.host_actors(states)
+    rollout = rollouts.make_rollout(trainer)
     rows, skills = [], {}
     for i, r in enumerate(table):
         actor = jax.tree.map(lambda x: x[i], actors)
-        key = evaluate.eval_key(r["seed"])  # evaluate_group's: the same skills
+        key = rollouts.eval_key(r["seed"])  # evaluate_group's: the same skills
         for a in alphas:
-            rolled = evaluate.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=a, rollout=rollout)
-            m = evaluate.metrics_from_rollouts(rolled, trainer.env.room)
+            rolled = rollouts.rollout_skills(trainer, actor, key, cfg.eval_skills, alpha=a, rollout=rollout)
+            m = metrics.metrics_from_rollouts(rolled, trainer.env.room)
             rows.append({"alpha": a, "seed": r["seed"], "run": r["name"], **{k: m[k] for k in METRICS},
                          "alpha_range": alpha_range(a, trained)})
             skills[(i, a)] = {k: rolled[k] for k in ("agent_xy", "z", "box_xy") if k in rolled}

@@ -14,13 +14,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
+import re
 from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hasd_jax.errors import ConfigError
+from hasd_jax.errors import CheckpointError
 
 VERSION = 2
 FORMAT_KEY = "__hasd_jax_checkpoint_format__"
@@ -82,53 +83,117 @@ def restore(directory: str, abstract: Any, fresh: Callable[[list[str]], list] | 
     Leaves under a top-level field named in `optional` may be missing (a state written before the
     field existed): those come from `fresh(names)` (zeros without it). Any other missing leaf makes a
     broken checkpoint; a leaf of another shape or dtype, or one this state does not have, another
-    layout. Both are one ConfigError, as is a checkpoint of another format."""
-    import orbax.checkpoint as ocp
-
+    layout. Each is one CheckpointError, as is a checkpoint of another format; a broken one's says
+    what broke and which older checkpoint (orbax keeps `KEEP`) still restores."""
     if not os.path.isdir(directory):
         return None
-    where = os.path.join(directory, "{step}")
     with _draining_event_loops():
         mngr = _manager(directory)
-        step = mngr.latest_step()
-        if step is None:
-            mngr.close()
-            return None
-        where = where.format(step=step)
-        problem = None
         try:
-            meta = mngr.item_metadata(step).tree
+            step = mngr.latest_step()
+            if step is None:
+                return None
             target = _named(abstract)
-            if FORMAT_KEY not in meta:
-                problem = _format_error(where, 1 if meta and all(k.isdigit() for k in meta) else None)
-            else:
-                stored = set(meta) - {FORMAT_KEY}
-                missing = [k for k in target if k not in stored]
-                broken = [k for k in missing if k.split(".", 1)[0] not in optional]
-                if broken:
-                    raise ValueError(f"leaf {broken[0]} missing")
-                problem = _layout_difference({k: meta[k] for k in stored}, target)
-                if problem is None:
-                    want = {k: target[k] for k in target if k in stored}
-                    want[FORMAT_KEY] = jax.ShapeDtypeStruct((1,), jnp.int32)
-                    payload = mngr.restore(step, args=ocp.args.StandardRestore(want))
-                    version = int(np.asarray(payload.pop(FORMAT_KEY))[0])
-                    if version != VERSION:
-                        problem = _format_error(where, version)
-                else:
-                    problem = (f"checkpoint {where} holds another layout of the training state than this version of "
-                               f"hasd-jax builds ({problem}): resume or evaluate it with the version that wrote it "
-                               "(config.json, versions.hasd_jax), or train the group again with --overwrite")
-        except Exception as e:
-            raise ConfigError(f"broken checkpoint {where}: {type(e).__name__}") from None
+            where = os.path.join(directory, str(step))
+            try:
+                payload, missing = _read(mngr, step, target, optional, where)
+            except CheckpointError:
+                raise
+            except Exception as e:
+                older = [s for s in mngr.all_steps() if s < step]
+                raise CheckpointError(_broken_message(where, describe(e, where), older,
+                                                      _intact_step(mngr, older, target, optional))) from None
         finally:
             mngr.close()
-    if problem is not None:
-        raise ConfigError(problem)
     if missing:
         values = fresh(missing) if fresh is not None else [jnp.zeros(target[k].shape, target[k].dtype) for k in missing]
         payload.update(zip(missing, values))
     return int(step), _refill(abstract, payload)
+
+
+def _read(mngr: Any, step: int, target: dict, optional: Sequence[str], where: str) -> tuple[dict, list[str]]:
+    """(payload by name, names of the optional leaves it lacks) of checkpoint `step`. A checkpoint of
+    another format or layout is a CheckpointError; any other exception means the checkpoint is broken."""
+    import orbax.checkpoint as ocp
+
+    meta = mngr.item_metadata(step).tree
+    if FORMAT_KEY not in meta:
+        raise CheckpointError(_format_error(where, 1 if meta and all(k.isdigit() for k in meta) else None))
+    stored = set(meta) - {FORMAT_KEY}
+    missing = [k for k in target if k not in stored]
+    broken = [k for k in missing if k.split(".", 1)[0] not in optional]
+    if broken:
+        raise ValueError(f"leaf {broken[0]} missing")
+    problem = _layout_difference({k: meta[k] for k in stored}, target)
+    if problem is not None:
+        raise CheckpointError(f"checkpoint {where} holds another layout of the training state than this version of "
+                              f"hasd-jax builds ({problem}): resume or evaluate it with the version that wrote it "
+                              "(config.json, versions.hasd_jax), or train the group again with --overwrite")
+    want = {k: target[k] for k in target if k in stored}
+    want[FORMAT_KEY] = jax.ShapeDtypeStruct((1,), jnp.int32)
+    payload = mngr.restore(step, args=ocp.args.StandardRestore(want))
+    version = int(np.asarray(payload.pop(FORMAT_KEY))[0])
+    if version != VERSION:
+        raise CheckpointError(_format_error(where, version))
+    return payload, missing
+
+
+def _intact_step(mngr: Any, steps: Sequence[int], target: dict, optional: Sequence[str]) -> int | None:
+    """The newest of `steps` that restores whole into `target` (read in full: its metadata alone would
+    pass a checkpoint whose array files are cut short), or None."""
+    for step in sorted(steps, reverse=True):
+        try:
+            _read(mngr, step, target, optional, str(step))
+        except Exception:
+            continue
+        return int(step)
+    return None
+
+
+def _broken_message(where: str, what: str, older: Sequence[int], intact: int | None) -> str:
+    """One line: the broken checkpoint, what broke, and the way on from it."""
+    if intact is not None:
+        hint = f"the checkpoint at step {intact} is intact: delete the broken folder to resume from it"
+    elif older:
+        hint = "no older checkpoint is intact either: train the group again with --overwrite"
+    else:
+        hint = "there is no older checkpoint: train the group again with --overwrite"
+    return f"broken checkpoint {where} ({what}); {hint}"
+
+
+_TS_STATUS = re.compile(r"([A-Z][A-Z_]+): (.*)")  # tensorstore's "DATA_LOSS: Error opening ..."
+_TS_FILE = re.compile(r'local file "([^"]+)"')
+_SHORT = 200  # characters of `describe`
+
+
+def describe(e: BaseException, folder: str = "") -> str:
+    """What an exception says broke, in one short line. Tensorstore chains every layer's context into
+    one message ('DATA_LOSS: Error opening "zarr" driver: ... local file "F": <cause> [tensorstore_spec=
+    ...]'): that becomes its status, the last file it names (relative to `folder`) and the cause after
+    it. Any other exception is its type and its message's first line."""
+    text = e.args[0] if isinstance(e, KeyError) and e.args else e  # str(KeyError) adds quotes
+    lines = str(text).strip().splitlines()
+    msg = lines[0].split(" [tensorstore_spec=", 1)[0] if lines else ""
+    status = _TS_STATUS.fullmatch(msg)
+    if status is None:
+        out = f"{type(e).__name__}: {msg}" if msg else type(e).__name__
+    else:
+        code, parts = status.group(1), status.group(2).split(": ")
+        named = [i for i, part in enumerate(parts) if _TS_FILE.search(part)]
+        if named:
+            path = _TS_FILE.search(parts[named[-1]]).group(1)
+            cause = ": ".join(parts[named[-1] + 1:]) or parts[named[-1]]
+            out = f"tensorstore {code} in {_relative(path, folder)}: {cause}"
+        else:
+            out = f"tensorstore {code}: {parts[-1]}"
+    return out if len(out) <= _SHORT else out[:_SHORT - 3].rstrip() + "..."
+
+
+def _relative(path: str, folder: str) -> str:
+    """`path` inside `folder` relative to it (a checkpoint's own files), else as it is."""
+    root = os.path.abspath(folder) if folder else ""
+    path = os.path.normpath(path)
+    return os.path.relpath(path, root) if root and path.startswith(root + os.sep) else path
 
 
 def _format_error(where: str, version: int | None) -> str:
@@ -158,9 +223,21 @@ def _draining_event_loops():
     registered) lets every callback land in an open loop, so the restore returns with nothing left
     running. A read that a failed task started but never awaited can still finish after the close
     (how often depends on the machine's load): its callback is dropped, since nothing waits for it.
-    Without pending tasks (every successful restore) close is unchanged."""
+    Without pending tasks (every successful restore) close is unchanged. A task that failed beside
+    the one whose error was raised, and that nothing awaited, is marked as seen at the close too: else
+    the garbage collector logs its traceback ("Task exception was never retrieved") whenever it runs,
+    during a later restore (of an older checkpoint, say) or after the error line."""
 
     class DrainingLoop(asyncio.SelectorEventLoop):
+        def __init__(self) -> None:
+            super().__init__()
+            self._made: list[asyncio.Task] = []
+
+        def create_task(self, coro, **kwargs):
+            task = super().create_task(coro, **kwargs)
+            self._made.append(task)
+            return task
+
         def call_soon_threadsafe(self, callback, *args, context=None):
             if self.is_closed():
                 return None
@@ -171,9 +248,10 @@ def _draining_event_loops():
                 pending = [t for t in asyncio.all_tasks(self) if not t.done()]
                 if pending:
                     self.run_until_complete(asyncio.wait(pending, timeout=_DRAIN_S))
-                    for t in pending:  # their errors repeat the one already raised
-                        if t.done() and not t.cancelled():
-                            t.exception()
+                for t in self._made:  # their errors repeat the one already raised
+                    if t.done() and not t.cancelled():
+                        t.exception()
+                self._made.clear()
             super().close()
 
     previous = asyncio.get_event_loop_policy()

@@ -1,49 +1,66 @@
 """`python -m hasd_jax {train,eval,alpha,render}`; the Makefile calls these.
 
 Bad input ends with one line on stderr (`error: ...`) and exit code 2; a run stopped by the NaN guard
-exits with 3. Nothing is written before the config has been validated.
+exits with 3, one stopped by Ctrl-C or SIGTERM with 130 or 143 after naming the command that resumes
+it. Nothing is written before the config has been validated.
 """
 from __future__ import annotations
 
-import ast
 import contextlib
 import dataclasses
 import io
 import json
 import os
-import re
+import signal
 import sys
 import typing
-from typing import Optional
+from typing import Annotated, Optional
 
 import tyro
 
-from hasd_jax.config import ConfigError, TrainConfig, make_config
+import envs_mjx
+from envs_mjx.teachers import teacher_names
+from hasd_jax import overrides as ov
+from hasd_jax.config import PRESETS, ConfigError, TrainConfig, make_config, validate
 from hasd_jax.errors import RunFailed
+from hasd_jax.methods import METHODS
+from hasd_jax.overrides import parse_numbers, parse_sweep  # noqa: F401  (the CLI's own parsers)
+
+PROG = "python -m hasd_jax"
+
+
+def _arg(text: str):
+    return tyro.conf.arg(help=text)
 
 
 @dataclasses.dataclass
 class Train:
-    """Train a group of runs (alphas x budgets x seeds, vmapped in one process), then evaluate them."""
+    """Train a group of runs (alphas x budgets x variants x seeds, vmapped in one process), then evaluate them."""
 
-    env: str = "nav2d"
-    method: str = "hasd"
-    preset: str = "quick"
-    seeds: int = 1
-    seed: int = 0
-    alphas: Optional[str] = None  # comma-separated, e.g. "0,0.1,0.2,0.5,1" (HaSD: one run each)
+    env: Annotated[str, _arg("the environment: " + ", ".join(envs_mjx.registered()))] = "nav2d"
+    method: Annotated[str, _arg("the method: " + ", ".join(METHODS))] = "hasd"
+    preset: Annotated[str, _arg("the preset: " + ", ".join(PRESETS) + " (docs/fidelity.md#presets)")] = "quick"
+    seeds: int = 1  # seeds per group: runs seed, seed + 1, ...
+    seed: int = 0  # the first seed
+    alphas: Optional[str] = None  # comma-separated, e.g. "0,0.1,0.2,0.5,1" (a method with an alpha axis: one run each)
     budgets: Optional[str] = None  # comma-separated total feedback budgets, e.g. "40,160,640" (one run each)
-    steps: Optional[int] = None
-    num_envs: Optional[int] = None
-    teacher: Optional[str] = None
-    out: str = "runs"
-    name: Optional[str] = None
-    resume: Optional[str] = None  # a run directory to continue from its last checkpoint
-    overwrite: bool = False
-    no_eval: bool = False
-    no_progress: bool = False
+    steps: Optional[int] = None  # env steps per run (None: the preset's)
+    num_envs: Optional[int] = None  # envs per run (None: the preset's)
+    teacher: Annotated[Optional[str], _arg(
+        "who labels the feedback: the env's ground truth (default), " + ", ".join(teacher_names())
+        + ", module:function, learned:<reward.npz> or human")] = None
+    out: str = "runs"  # where the group's directory goes: <out>/<env>/<method>/<name>
+    name: Optional[str] = None  # the group's name (default: the time)
+    resume: Optional[str] = None  # a group directory to continue from its last checkpoint
+    overwrite: bool = False  # replace an existing group directory of the same name
+    eval: bool = True  # evaluate the group when training ends
+    progress: bool = True  # a progress bar of env steps
     logger: str = "jsonl"  # jsonl (metrics.jsonl only) or tensorboard (also <run>/tb/, with the evaluation's figures)
-    set: tuple[str, ...] = ()  # extra overrides: sac.utd=4 feedback.queries=64 ...
+    # any config field in its own type: sac.utd=4 feedback.queries=64 cdp.codes=4 env.ls_iterations=0
+    set: tuple[str, ...] = ()
+    # per-run settings swept in one compiled group, their product x alphas x budgets x seeds:
+    # sac.critic_lr=1e-3,3e-4 skill.dsd_scale=1,5 (keys: hasd_jax.config.per_run_keys())
+    sweep: tuple[str, ...] = ()
     devices: Optional[int] = None  # shard the runs over devices: -1 = all (every host), n = first n; unset = one
     coordinator: Optional[str] = None  # multi-host: host:port of process 0 (or JAX_COORDINATOR_ADDRESS)
     num_processes: Optional[int] = None  # multi-host: processes in all (or JAX_NUM_PROCESSES)
@@ -54,8 +71,8 @@ class Train:
 class Eval:
     """Re-evaluate a run directory from its last checkpoint (rollouts, metrics, plots)."""
 
-    run: str
-    alphas: Optional[str] = None  # alpha-HaSD: evaluate at these alphas instead of the training set
+    run: str  # the group directory
+    alphas: Optional[str] = None  # an alpha-input method: evaluate at these alphas instead of the training set
     devices: Optional[int] = None  # restore a sharded checkpoint onto these devices (default: as trained)
     sample_actions: bool = False  # roll out sampled actions -> eval_sampled/ (default: mean actions -> eval/)
 
@@ -65,7 +82,7 @@ class Alpha:
     """Evaluate an alpha-HaSD group's policy over a grid of alphas from its last checkpoint, without
     retraining: <group>/alpha/front.csv and front.png (and with --pick, the picked alpha's skills)."""
 
-    run: str
+    run: str  # the alpha-HaSD group directory
     alphas: Optional[str] = None  # comma-separated; default 0, 0.05, ..., 1
     pick: Optional[str] = None  # "knee" or "max coverage s.t. hazard_rate <= 0.01" (max|min METRIC [s.t. ...])
 
@@ -73,48 +90,13 @@ class Alpha:
 @dataclasses.dataclass
 class Render:
     """Render a strip of MuJoCo frames per skill of every run of a room group (CPU offscreen GL) ->
-    <run>/plots/frames.png."""
+    <run>/plots/frames.png; --format mp4|gif: skill videos of a room or Nav2D group (hasd_jax/video.py)."""
 
     run: str
     skills: int = 4
     frames: int = 6  # frames per skill, evenly spaced over the episode
     alpha: Optional[float] = None  # the alpha to roll out at (default: the run's own, or 0.2 for alpha-HaSD)
-
-
-def parse_numbers(text: str | None, what: str, kind: type = float) -> tuple | None:
-    """'0,0.2' (or '0, 0.2', '0 0.2') -> (0.0, 0.2); None or '' -> None; `kind=int` for integers.
-    An empty item ('0.1,,0.2', '0.1,') is an error, like any other that is not a number."""
-    if text is None or str(text).strip() == "":
-        return None
-    noun = "integers" if kind is int else "numbers"
-    items = re.split(r"\s*,\s*|\s+", str(text).strip())
-    if "" in items:
-        raise ConfigError(f"{what} must be comma-separated {noun}, got {text!r} (an empty item)")
-    try:
-        return tuple(kind(x) for x in items)
-    except ValueError:
-        raise ConfigError(f"{what} must be comma-separated {noun}, got {text!r}") from None
-
-
-# `--set` values written as a shell user would: true/false/none in any case are Python's literals
-_WORDS = {"true": True, "false": False, "none": None}
-
-
-def parse_overrides(items: tuple[str, ...]) -> dict:
-    """`group.name=value` items as a dict: Python literals, true/false/none, else the string."""
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(f"override {item!r} must look like group.name=value")
-        k, v = item.split("=", 1)
-        if v.strip().lower() in _WORDS:
-            out[k] = _WORDS[v.strip().lower()]
-            continue
-        try:
-            out[k] = ast.literal_eval(v)
-        except (ValueError, SyntaxError):
-            out[k] = v
-    return out
+    format: str = "png"  # png (the frames strip), mp4 or gif (<run>/plots/skills.<format>, rooms also skill_<k>)
 
 
 def _teachers(cfg: TrainConfig, rd):
@@ -133,10 +115,55 @@ def _teachers(cfg: TrainConfig, rd):
     return teacher_for(cfg.feedback.teacher), human
 
 
+SUMMARY_KEYS = ("coverage", "coverage_norm", "alignment", "alignment_norm", "hazard_rate")
+
+
 def _print_results(results: dict) -> None:
+    """One line per run, or per run and alpha where the run was evaluated at several (an alpha-input
+    method): its skills' coverage, alignment and hazard rate."""
     for name, m in results.items():
-        print(json.dumps({"run": name, **{k: m[k] for k in ("coverage", "coverage_norm", "alignment",
-                                                            "alignment_norm", "hazard_rate")}}))
+        per = m.get("per_alpha")
+        rows = [(float(a), pm) for a, pm in per.items()] if per else [(m.get("alpha"), m)]
+        for alpha, pm in rows:
+            print(json.dumps({"run": name, **({"alpha": alpha} if per else {}), **{k: pm[k] for k in SUMMARY_KEYS}}))
+
+
+class Interrupted(Exception):
+    """SIGTERM, turned into an exception so that the group's resume command can be printed."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Interrupted()
+
+
+def _resume_hint(rd, code: int) -> int:
+    """The line after Ctrl-C or SIGTERM: where the group stands and the command that continues it."""
+    steps = rd.checkpoint_steps()
+    where = f"last checkpoint at env step {steps[-1]}" if steps else "no checkpoint yet: a resume starts from step 0"
+    print(f"interrupted ({where}); resume with: {PROG} train --resume {rd}  (or make train RESUME={rd})",
+          file=sys.stderr)
+    return code
+
+
+def _train_config(a: Train) -> TrainConfig:
+    """The group's config from the command line, every --set value in its field's type."""
+    sets = ov.parse_overrides(a.set, a.method, a.env)
+    for key in ("seeds", "seed", "steps", "num_envs", "alphas", "budgets"):  # these have their own flags
+        if key in sets:
+            raise ConfigError(f"{key} has its own flag: pass --{key.replace('_', '-')}, not --set {key}=...")
+    for key, kind in (("alphas", float), ("budgets", int)):
+        values = parse_numbers(getattr(a, key), key, kind)
+        if values is not None:
+            sets[key] = values
+    if a.teacher:
+        sets["feedback.teacher"] = a.teacher
+    cfg = make_config(a.env, a.method, a.preset, seeds=a.seeds, seed=a.seed, steps=a.steps, num_envs=a.num_envs,
+                      **sets)
+    variants = parse_sweep(a.sweep, cfg)
+    if variants:
+        cfg = dataclasses.replace(cfg, variants=variants)
+        validate(cfg)
+    return cfg
 
 
 def cmd_train(a: Train) -> int:
@@ -150,33 +177,31 @@ def cmd_train(a: Train) -> int:
         rd = RunDir(a.resume)
         cfg, _ = rd.load()
         print(f"run directory: {rd}", flush=True)
+        if not rd.checkpoint_steps():
+            print(f"no checkpoint in {rd.checkpoints} yet: training starts from step 0", flush=True)
     else:
-        overrides = parse_overrides(a.set)
-        for key in ("seeds", "seed", "steps", "num_envs", "alphas", "budgets"):  # these have their own flags
-            if key in overrides:
-                raise ConfigError(f"{key} has its own flag: pass --{key.replace('_', '-')}, not --set {key}=...")
-        for key, kind in (("alphas", float), ("budgets", int)):
-            values = parse_numbers(getattr(a, key), key, kind)
-            if values is not None:
-                overrides[key] = values
-        if a.teacher:
-            overrides["feedback.teacher"] = a.teacher
-        cfg = make_config(a.env, a.method, a.preset, seeds=a.seeds, seed=a.seed, steps=a.steps,
-                          num_envs=a.num_envs, **overrides)
+        cfg = _train_config(a)
         rd = runner.create_group(cfg, a.out, a.name, overwrite=a.overwrite)
         print(f"run directory: {rd}", flush=True)
     teacher, human = _teachers(cfg, rd)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        trainer, states = runner.train_group(rd, cfg, resume=bool(a.resume), progress=not a.no_progress,
+        trainer, states = runner.train_group(rd, cfg, resume=bool(a.resume), progress=a.progress,
                                              devices=a.devices, teacher=teacher, human=human, logger=a.logger)
+    except KeyboardInterrupt:
+        return _resume_hint(rd, 130)
+    except Interrupted:
+        return _resume_hint(rd, 143)
     finally:
+        signal.signal(signal.SIGTERM, previous)
         if human is not None:
             human.close()
     table = rd.load()[1] if sharding.is_writer() else []
-    if not a.no_eval:
-        _print_results(evaluate.evaluate_group(rd, trainer, states))
+    if a.eval:
+        results = evaluate.evaluate_group(rd, trainer, states)
+        _print_results(results)
         if a.logger == "tensorboard":
-            tblog.write_figures([rd.run(r["name"]) for r in table], trainer.total_steps * cfg.num_envs)
+            tblog.write_evaluation([rd.run(r["name"]) for r in table], results, trainer.total_steps * cfg.num_envs)
     for r in table:
         run = rd.run(r["name"])
         print(f"run {r['name']}: {run.root}  plots: {run.plots}" + (f"  tensorboard: {run.tensorboard}"
@@ -186,14 +211,18 @@ def cmd_train(a: Train) -> int:
 
 
 def cmd_eval(a: Eval) -> int:
-    from hasd_jax import runner
+    from hasd_jax import api, runner
     from hasd_jax.labeling.learned import teacher_for
     from hasd_jax.rundir import RunDir
 
     rd = RunDir(a.run)
     cfg, _ = rd.load()
-    _print_results(runner.evaluate_checkpoint(rd, alphas=parse_numbers(a.alphas, "alphas"), devices=a.devices,
-                                              sample_actions=a.sample_actions, teacher=teacher_for(cfg.feedback.teacher)))
+    teacher, alphas = teacher_for(cfg.feedback.teacher), parse_numbers(a.alphas, "alphas")
+    if a.devices is None:
+        _print_results(api.load(str(rd), teacher).evaluate(alphas, a.sample_actions))
+    else:  # restored sharded onto the devices asked for
+        _print_results(runner.evaluate_checkpoint(rd, alphas=alphas, devices=a.devices,
+                                                  sample_actions=a.sample_actions, teacher=teacher))
     return 0
 
 
@@ -214,6 +243,14 @@ def cmd_render(a: Render) -> int:
 
     if a.skills < 1 or a.frames < 1:
         raise ConfigError(f"--skills and --frames must be positive, got {a.skills} and {a.frames}")
+    if a.format not in ("png", "mp4", "gif"):
+        raise ConfigError(f"--format must be png, mp4 or gif, got {a.format!r}")
+    if a.format != "png":
+        from hasd_jax import video
+
+        for path in video.render_videos(RunDir(a.run), a.skills, a.format, a.alpha):
+            print(f"video: {path}")
+        return 0
     for path in frames.render_group(RunDir(a.run), a.skills, a.frames, a.alpha):
         print(f"frames: {path}")
     return 0
@@ -246,29 +283,27 @@ def check_integer_flags(argv: list[str]) -> None:
 
 
 def _usage_message(text: str) -> str:
-    """The first paragraph inside tyro's error box, on one line."""
-    lines = [line.strip(" \u2502\u2500") for line in text.splitlines()
-             if not line.lstrip().startswith(("\u256d", "\u2570"))]  # the box's top and bottom edges
-    para = []
-    for line in lines:
-        if not line and para:
-            break
-        if line:
-            para.append(line)
-    return " ".join(" ".join(para).split()) or "bad command line (see --help)"
+    """The one sentence of tyro's error text that says what is wrong (its box, rules and the line
+    pointing at --help left out)."""
+    lines = [" ".join(line.strip(" \u2502\u2500\u256d\u256e\u2570\u256f-").split()) for line in text.splitlines()]
+    lines = [line for line in lines if line and not line.lower().startswith("for full helptext")]
+    told = [line for line in lines if ": " in line]
+    return (told or lines or ["bad command line"])[0]
 
 
 def _parse(argv: list[str]):
-    """tyro's parse, with its error box preceded by one `error: ...` line (exit code 2)."""
+    """tyro's parse; a bad command line is one `error: ...` line (exit code 2) instead of tyro's box."""
     check_integer_flags(argv)
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):
-            cmd = tyro.extras.subcommand_cli_from_dict({k: c for k, (c, _) in COMMANDS.items()}, args=argv)
+            cmd = tyro.extras.subcommand_cli_from_dict({k: c for k, (c, _) in COMMANDS.items()}, args=argv, prog=PROG)
     except SystemExit as e:
         if e.code not in (0, None):
-            print(f"error: {_usage_message(err.getvalue())}", file=sys.stderr)
-        sys.stderr.write(err.getvalue())
+            where = f"{PROG} {argv[0]} --help" if argv and argv[0] in COMMANDS else f"{PROG} --help"
+            print(f"error: {_usage_message(err.getvalue())} (see {where})", file=sys.stderr)
+        else:
+            sys.stderr.write(err.getvalue())
         raise
     sys.stderr.write(err.getvalue())
     return cmd
@@ -277,7 +312,10 @@ def _parse(argv: list[str]):
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
-        cmd = _parse(argv)
+        try:
+            cmd = _parse(argv)
+        except SystemExit as e:  # --help (0) or a bad command line, already said in one line (2)
+            return int(e.code or 0)
         handler = {c: h for c, h in COMMANDS.values()}[type(cmd)]
         return handler(cmd)
     except (ConfigError, ValueError) as e:
@@ -286,8 +324,8 @@ def main(argv: list[str] | None = None) -> int:
     except RunFailed as e:
         print(f"error: {e}", file=sys.stderr)
         return 3
-    except KeyboardInterrupt:
-        print("interrupted; resume with --resume RUN_DIR", file=sys.stderr)
+    except KeyboardInterrupt:  # outside training (train prints the group's resume command itself)
+        print("interrupted", file=sys.stderr)
         return 130
 
 

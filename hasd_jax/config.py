@@ -1,11 +1,15 @@
-"""Frozen configs, presets (`quick`, `paper`) and validation in one place.
+"""Frozen configs and their validation, for every env and method alike.
 
-Every value a user can set is checked here, so bad input fails with one clear line before anything
-is written. Hyper-parameters of the `paper` preset are the appendix tables (SAC-TQC, LSD, RLHF).
+Every value a user can set is checked here (or by its env's options and its method's `check`, which
+this module calls), so bad input fails with one clear line before anything is written. The presets'
+values are `hasd_jax.presets`'; a method's own options and preset tweaks are its plug-in's
+(`hasd_jax.methods`); an env's settings are its options type (`envs_mjx.options_type`). Fields made
+with `per_run` may differ between the runs of one compiled group (`variants`, `--sweep`).
 """
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -13,25 +17,15 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from hasd_jax import presets
 from hasd_jax.errors import ConfigError
 from hasd_jax.methods import METHODS as _REGISTRY
+from hasd_jax.per_run import is_per_run, per_run, register
 
-METHODS = tuple(_REGISTRY)
-FEEDBACK_METHODS = tuple(n for n, m in _REGISTRY.items() if m.reward_model)  # a reward model learned from preferences
-GOAL_METHODS = tuple(n for n, m in _REGISTRY.items() if m.goals)  # an exploration phase, then goal skills (CDP)
 SELECTIONS = ("uniform", "disagreement", "entropy")
 REWARD_INPUTS = ("state_action", "next_state")
-PRESETS = ("quick", "paper", "fast")
-FAST_ENVS = 16  # envs per run in the `fast` preset
-AHASD_ALPHAS = (1.0, 0.5, 0.2, 0.1, 0.0)
-_PER_RUN = "per_run"
-
-
-def per_run(default: Any) -> Any:
-    """A field that may differ between the runs of one group: a number that changes no shape and no code
-    path, so it travels into the compiled step with each run's state (`TrainConfig.variants`, `--sweep`),
-    as alpha does. Every other field is static: the same for the whole group, part of what is compiled."""
-    return field(default=default, metadata={_PER_RUN: True})
+PRESETS = presets.PRESETS
+ALPHA_SET = (1.0, 0.5, 0.2, 0.1, 0.0)  # the alphas an alpha-input method draws from
 
 
 @dataclass(frozen=True)
@@ -74,10 +68,10 @@ class SkillConfig:
     dual_eps: float = per_run(1e-6)
     dual_lr: float = per_run(3e-4)
     phi_updates: int = 1  # phi gradient steps per scan step
-    # k in HaSD's r = alpha * r_psi + k * r_DSD (the paper's equation has k = 1; k is alpha / k there, since the
-    # temperature auto-tunes): CSD-locomotion's --sac_scale_reward. A departure from the paper, off by default.
+    # k, the weight of r_DSD where a method adds r_psi to it: r = alpha * r_psi + k * r_DSD (the paper's equation
+    # has k = 1; k is alpha / k there, since the temperature auto-tunes): CSD-locomotion's --sac_scale_reward.
+    # A departure from the paper, off by default.
     dsd_scale: float = per_run(1.0)
-    diayn_skills: int = 0  # 0 = continuous z for DIAYN (Gaussian q), >0 = that many discrete skills
 
 
 @dataclass(frozen=True)
@@ -97,8 +91,8 @@ class FeedbackConfig:
     candidates: int = 10  # disagreement/entropy draw this many times `queries` candidates
     # query candidates come from the newest episodes holding this many transitions (0: the whole buffer):
     # BPref/PEBBLE's reward_model.py draws from its last 100 episodes of 1000 steps, i.e. 100K transitions
-    # (100 Nav2D episodes would be 7,500, less than one feedback interval, so every session would label
-    # only the skills of the moment)
+    # (100 episodes of 75 steps would be 7,500, less than one feedback interval, so every session would
+    # label only the skills of the moment)
     query_window: int = per_run(100_000)
     # what r_psi reads: "state_action" r_psi(s, a) as PEBBLE, or "next_state" r_psi(s') (a departure)
     reward_input: str = "state_action"
@@ -125,66 +119,35 @@ class ScaleConfig:
     r_psi to a skill reward (`hasd_jax/reward_scale.py` says what each mode does and what it follows)."""
 
     mode: str = "raw"  # raw | metra | normalised | threshold | gate
-    threshold: float = per_run(0.7)  # tau of `threshold`: r~_psi above it costs nothing (CDP's Nav2D value)
+    threshold: float = per_run(0.7)  # tau of `threshold`: r~_psi above it costs nothing
     momentum: float = per_run(0.99)  # per update, of r_DSD's running mean and square (`normalised`)
 
 
 @dataclass(frozen=True)
-class CDPConfig:
-    """CDP: exploration + preference until `switch`, then goal skills from a VQ-VAE (reference values
-    from HussonnoisMaxence/CDP's Nav2D config: 10 codes of dim 10, 2x32 nets, beta 0.7, 1000 steps)."""
-
-    switch: int = 150_000  # env step: fit the VQ-VAE on the preferred region, start goal skills
-    codes: int = 10  # K skills = codebook size
-    code_dim: int = 10
-    hidden: tuple[int, ...] = (32, 32)
-    beta: float = per_run(0.7)  # keep states whose min-max normalised r_psi exceeds beta
-    commitment: float = per_run(0.3)
-    lr: float = per_run(1e-3)
-    fit_steps: int = 1000
-    fit_batch: int = 256
-    fit_samples: int = 20_000  # buffer transitions scored by r_psi at the switch
-    knn: int = 5  # k of the k-NN state-entropy bonus (phase 1)
-    pref_weight: float = per_run(1.0)  # w of w * r_psi in phase 1 (the reference adds r_hat unscaled)
-    reset_sac: bool = True  # phase 2 starts a fresh SAC, as the reference trains a new agent
-
-
-@dataclass(frozen=True)
 class TrainConfig:
-    env: str = "nav2d"
-    method: str = "hasd"
+    env: str  # a name of envs_mjx.ENVS
+    method: str  # a name of hasd_jax.methods.METHODS
     preset: str = "quick"
     steps: int = 100_000  # env steps per run (all envs together)
     num_envs: int = 8
     seeds: int = 1
     seed: int = 0  # first seed; runs use seed, seed + 1, ...
-    alphas: tuple[float, ...] = (0.2,)  # HaSD: one run per alpha (vmapped)
+    alphas: tuple[float, ...] = (0.2,)  # a method with an alpha axis: one run per alpha (vmapped)
     # One run per total feedback budget (vmapped), each asking max(1, budget // sessions) queries per
-    # session; () = one budget, the preset's queries x sessions (every group before the budget axis).
+    # session; () = one budget, the preset's queries x sessions.
     budgets: tuple[int, ...] = ()
-    alpha_set: tuple[float, ...] = AHASD_ALPHAS  # alpha-HaSD: sampled per episode
+    alpha_set: tuple[float, ...] = ALPHA_SET  # an alpha-input method: sampled per episode
     buffer_size: int = 1_000_000  # transitions
     chunk: int = 25_000  # env steps per jitted call (progress, logging, checkpoints)
     checkpoint_every: int = 1  # chunks
     eval_skills: int = 2000
     curve_skills: int = 0  # >0: after each chunk, roll out this many skills and log curve_coverage etc.
-    integrator: str = ""  # MJX rooms: "" = the robot's own (Safety-Gymnasium's); euler | rk4 | implicitfast
-    # MJX rooms: MuJoCo's constraint-solver caps (opt.iterations / opt.ls_iterations); 0 = MuJoCo's
-    # 100 / 50. The room presets set ls_iterations (ROOM_LS_ITERATIONS): under vmap the line search's
-    # cap, not its need, sets the cost (benchmarks/rooms_solver.py).
-    solver_iterations: int = 0
-    ls_iterations: int = 0
-    # MJX rooms: unroll the 10 physics substeps of an env step (no while loop, whose every iteration
-    # costs a GPU a host round trip; the same trajectory, tested). Off: it compiles ~10x the physics.
-    unroll_substeps: bool = False
+    env_options: Any = None  # the env's settings (`envs_mjx.options_type(env)`, e.g. a room's physics), or None
     sac: SACConfig = field(default_factory=SACConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
     scale: ScaleConfig = field(default_factory=ScaleConfig)
-    cdp: CDPConfig = field(default_factory=CDPConfig)
-    smerl_epsilon: float = per_run(0.1)  # SMERL: bonus on episodes with return >= R* - eps |R*|
-    smerl_weight: float = per_run(10.0)  # SMERL's w
-    smerl_bonus: str = "dsd"  # the diversity bonus: 'dsd' (over LSD, as the paper) or 'diayn'
+    options: Any = None  # the method's own options (`Method.options_type`), or None
     # Runs of one compiled step that differ in per-run fields (`per_run`): each variant is a tuple of
     # (dotted key, value) pairs applied to this config; () is one variant, the config itself. The run table
     # is variants x alphas x budgets x seeds (`--sweep key=v1,v2` makes the product of its keys).
@@ -196,21 +159,12 @@ class TrainConfig:
         return self.steps // self.num_envs
 
     def env_kwargs(self) -> dict[str, Any]:
-        """The physics overrides this config passes to `envs_mjx.make` (only the ones it sets)."""
-        kwargs: dict[str, Any] = {}
-        if self.integrator:
-            kwargs["integrator"] = self.integrator
-        if self.solver_iterations:
-            kwargs["solver_iterations"] = self.solver_iterations
-        if self.ls_iterations:
-            kwargs["ls_iterations"] = self.ls_iterations
-        if self.unroll_substeps:
-            kwargs["unroll_substeps"] = True
-        return kwargs
+        """The constructor arguments `env_options` gives `envs_mjx.make` (only the settings it changes)."""
+        return self.env_options.kwargs() if self.env_options is not None else {}
 
     @property
     def run_alphas(self) -> tuple[float, ...]:
-        """The alpha of each vmapped run group (HaSD sweeps them; others ignore alpha)."""
+        """The alpha of each vmapped run group (a method with an alpha axis sweeps them; others ignore alpha)."""
         return tuple(self.alphas) if self.method in _REGISTRY and _REGISTRY[self.method].alpha_axis else (0.0,)
 
     @property
@@ -241,7 +195,7 @@ class TrainConfig:
 
     @property
     def uses_feedback(self) -> bool:
-        return self.method in FEEDBACK_METHODS
+        return self.method in _REGISTRY and _REGISTRY[self.method].reward_model
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -251,32 +205,57 @@ class TrainConfig:
 # Per-run fields: the config classes are pytrees whose leaves are their per-run fields (all else is
 # static metadata), so a run's settings are `with_settings(cfg, variant)` and its compiled step reads
 # them from `hyper(...)`, the same config with those leaves as arrays.
-GROUPS = {"sac": SACConfig, "skill": SkillConfig, "feedback": FeedbackConfig, "scale": ScaleConfig, "cdp": CDPConfig}
+GROUPS = {"sac": SACConfig, "skill": SkillConfig, "feedback": FeedbackConfig, "scale": ScaleConfig}
+for _cls in GROUPS.values():
+    register(_cls)
+register(TrainConfig, nested=(*GROUPS, "options"))
+ENV_GROUP = "env"  # the dotted prefix of `env_options` (--set env.ls_iterations=0)
 
 
-def _register(cls: type) -> None:
-    nested = set(GROUPS) if cls is TrainConfig else set()
-    fs = dataclasses.fields(cls)
-    jax.tree_util.register_dataclass(
-        cls, data_fields=[f.name for f in fs if f.metadata.get(_PER_RUN) or f.name in nested],
-        meta_fields=[f.name for f in fs if not (f.metadata.get(_PER_RUN) or f.name in nested)])
+def _options_group(method: str) -> str:
+    m = _REGISTRY.get(method)
+    return m.options_group if m is not None and m.options_type is not None else ""
 
 
-for _cls in (*GROUPS.values(), TrainConfig):
-    _register(_cls)
+def _group_class(group: str, method: str, env: str) -> type | None:
+    """The dataclass behind a dotted group name for this method and env, or None."""
+    if group in GROUPS:
+        return GROUPS[group]
+    if group and group == _options_group(method):
+        return _REGISTRY[method].options_type
+    if group == ENV_GROUP:
+        import envs_mjx
+
+        try:
+            return envs_mjx.options_type(env)
+        except envs_mjx.UnknownEnvError:
+            return None
+    return None
 
 
-def per_run_keys() -> tuple[str, ...]:
-    """Every per-run field as a dotted key ('sac.critic_lr', 'smerl_weight')."""
-    keys = [f"{g}.{f.name}" for g, cls in GROUPS.items() for f in dataclasses.fields(cls) if f.metadata.get(_PER_RUN)]
-    keys += [f.name for f in dataclasses.fields(TrainConfig) if f.metadata.get(_PER_RUN)]
+def _field_of(cfg: TrainConfig, group: str) -> str:
+    """TrainConfig's field that holds a dotted group ('sac' -> sac, the options group -> options)."""
+    return group if group in GROUPS else ("env_options" if group == ENV_GROUP else "options")
+
+
+def per_run_keys(cfg: TrainConfig | None = None) -> tuple[str, ...]:
+    """Every per-run field as a dotted key ('sac.critic_lr'), with `cfg`'s method options' ('<group>.<name>')."""
+    keys = [f"{g}.{f.name}" for g, cls in GROUPS.items() for f in dataclasses.fields(cls) if is_per_run(f)]
+    group = _options_group(cfg.method) if cfg is not None else ""
+    if group:
+        keys += [f"{group}.{f.name}" for f in dataclasses.fields(_REGISTRY[cfg.method].options_type) if is_per_run(f)]
     return tuple(keys)
 
 
-def known_keys() -> tuple[str, ...]:
-    """Every field as a dotted key."""
+def known_keys(cfg: TrainConfig | None = None) -> tuple[str, ...]:
+    """Every field as a dotted key (with `cfg`'s method options and env options)."""
     keys = [f"{g}.{f.name}" for g, cls in GROUPS.items() for f in dataclasses.fields(cls)]
-    keys += [f.name for f in dataclasses.fields(TrainConfig) if f.name not in GROUPS]
+    keys += [f.name for f in dataclasses.fields(TrainConfig) if f.name not in (*GROUPS, "options", "env_options")]
+    if cfg is not None:
+        for group in (_options_group(cfg.method), ENV_GROUP):
+            cls = _group_class(group, cfg.method, cfg.env) if group else None
+            if cls is not None:
+                keys += [f"{group}.{f.name}" for f in dataclasses.fields(cls)]
     return tuple(keys)
 
 
@@ -286,7 +265,8 @@ def with_settings(cfg: TrainConfig, settings: tuple[tuple[str, Any], ...] | dict
     for key, value in items:
         if "." in key:
             group, name = key.split(".", 1)
-            cfg = replace(cfg, **{group: replace(getattr(cfg, group), **{name: value})})
+            where = _field_of(cfg, group)
+            cfg = replace(cfg, **{where: replace(getattr(cfg, where), **{name: value})})
         else:
             cfg = replace(cfg, **{key: value})
     return cfg
@@ -304,120 +284,11 @@ def variant_label(variant: tuple[tuple[str, Any], ...]) -> str:
     return "".join(f"_{k}={v:g}" if isinstance(v, float) else f"_{k}={v}" for k, v in variant)
 
 
-# Every room preset caps MJX's line search at 8 steps (MuJoCo's default is 50). Under vmap each of the
-# cap's steps is computed even after the search converges (a lax.cond turned select), so the cap, not
-# the need, sets the cost; on CPU 8 gives the same trajectories bit for bit as 50 on every robot and in
-# a box pushed in Push-Room, and 1.75-3.1x cheaper except for Point in Hazard-Room, which has no contacts
-# (docs/fidelity.md, environments). `--set ls_iterations=0` is MuJoCo's 50.
-ROOM_LS_ITERATIONS = 8
-
-
-def reference_temperature(sac: SACConfig) -> SACConfig:
-    """The entropy temperature as cleanRL's SAC (sac_continuous_action.py) and tqc_pytorch tune it: its Adam at
-    the critic's lr (cleanRL's `q_lr`), one step per critic step (cleanRL's delayed update runs
-    `policy_frequency` actor and temperature steps after every `policy_frequency` critic steps; TQC steps
-    both every step). Stepped once per actor step at the actor's lr instead, it anneals 6x slower per env
-    step at the paper preset, and the skills have not formed when feedback starts."""
-    return replace(sac, temperature_lr=sac.critic_lr, compensate_delay=True)
-
-
-def paper_preset(env: str) -> dict[str, Any]:
-    """Appendix values: Nav2D or Safety-Gymnasium (rooms). Nav2D adds a learning curve of 500 skills
-    per chunk (a GPU rolls them out in well under a second; the curve shows when a run is done); the
-    rooms do not, since 500 MJX rollouts of 200-400 steps would cost several seconds per chunk."""
-    if env.startswith("nav2d"):
-        return dict(
-            steps=1_000_000, num_envs=1, chunk=25_000, curve_skills=500,
-            sac=reference_temperature(SACConfig()), skill=SkillConfig(), feedback=FeedbackConfig(),
-        )
-    long = any(r in env for r in ("doggo", "ant"))
-    return dict(
-        steps=10_000_000 if long else 5_000_000, num_envs=1, chunk=50_000, eval_skills=1000,
-        ls_iterations=ROOM_LS_ITERATIONS,
-        sac=reference_temperature(SACConfig(hidden=(512, 512), critic_lr=1e-4, actor_lr=3e-5)),
-        skill=SkillConfig(phi_hidden=(512, 512), phi_lr=1e-4),
-        feedback=FeedbackConfig(segment=50, queries=280, frequency=50_000, start=150_000, batch_size=256),
-    )
-
-
-def fast_preset(env: str) -> dict[str, Any]:
-    """`paper` with 16 envs per run and the same gradient samples per env step.
-
-    One scan step collects 16 transitions and still makes `utd` = 4 critic updates, each on a
-    16x larger batch (4096, the paper's 4 x 256 samples per env step), so a run needs 16x fewer
-    sequential steps; a 4096-batch step still costs 5.7x a 256-batch one on an H200 at Nav2D's
-    widths (measured: 2.8x the paper preset's env-steps/s, not 16x). Feedback schedule,
-    learning start and buffer size stay in env steps, as in `paper`. So does the entropy temperature's
-    schedule: Adam moves log(temperature) by about its lr per temperature step, and a fast run makes 16x
-    fewer of them per env step, so its temperature lr is 16x the paper's. Without that the policy stayed
-    near-uniform past 100K env steps on an H200 (docs/fidelity.md, presets).
-    """
-    base = paper_preset(env)
-    sac = base["sac"]
-    base.update(num_envs=FAST_ENVS, chunk=base["chunk"] * 4,  # a chunk is seconds here: checkpoint less often
-                sac=replace(sac, batch_size=sac.batch_size * FAST_ENVS,
-                            temperature_lr=sac.effective_temperature_lr * FAST_ENVS))
-    return base
-
-
-def quick_preset(env: str) -> dict[str, Any]:
-    """A 2-core-CPU run of minutes that still shows the effects.
-
-    8 envs, 2x64 nets, 2 critic updates per 8 env steps, and a low initial entropy temperature
-    (exp(-4.6) = 0.01): with Nav2D's 0.04-unit steps the skill reward is ~1e-2 per step, and at the
-    usual temperature of 1 the policy stays random for longer than the whole quick run.
-    """
-    base = dict(
-        steps=100_000, num_envs=8, chunk=25_000, eval_skills=500,
-        sac=reference_temperature(SACConfig(hidden=(64, 64), utd=2, policy_delay=2, batch_size=128,
-                                            learning_starts=2_000, critic_lr=1e-3, actor_lr=3e-4, init_log_temperature=-4.6)),
-        skill=SkillConfig(phi_hidden=(64, 64), phi_lr=1e-3),
-        feedback=FeedbackConfig(hidden=(64, 64), queries=64, sessions=6, frequency=10_000, start=20_000,
-                                max_epochs=50),
-    )
-    if not env.startswith("nav2d"):
-        base.update(steps=40_000, eval_skills=64, chunk=10_000, ls_iterations=ROOM_LS_ITERATIONS,
-                    feedback=FeedbackConfig(hidden=(128, 128), segment=50, queries=32, sessions=3,
-                                            frequency=8_000, start=16_000, max_epochs=20))
-    return base
-
-
-def cdp_preset(preset: str, values: dict[str, Any]) -> dict[str, Any]:
-    """CDP's schedule on top of a preset: every feedback session before the switch, since the region
-    is fit once there (the reference asks all its labels during exploration). Same budget as HaSD.
-
-    quick: switch at 40% of the run, sessions evenly from 10% until then; paper and fast: switch
-    after the preset's last session.
-    """
-    f = values["feedback"]
-    if preset in ("paper", "fast"):
-        last = f.start + (f.sessions - 1) * f.frequency
-        return {"cdp": CDPConfig(switch=last + f.frequency)}
-    switch = int(0.4 * values["steps"])
-    start = int(0.1 * values["steps"])
-    return {"cdp": CDPConfig(switch=switch),
-            "feedback": replace(f, start=start, frequency=max(1, (switch - start) // f.sessions))}
-
-
+# ---------------------------------------------------------------------------------------------
+# Building a config
 # Options renamed since configs were first written: config.json files and overrides that use the old
-# names still load, under the new ones.
+# names still load, under the new ones. A config.json field no dataclass has any more is ignored.
 RENAMED = {"sac.alpha_lr": "sac.temperature_lr", "sac.init_log_alpha": "sac.init_log_temperature"}
-
-
-def config_from_dict(d: dict[str, Any]) -> TrainConfig:
-    """Inverse of TrainConfig.to_dict (lists back to tuples, renamed options under their new names),
-    validated: how a config.json is read."""
-    d = dict(d)
-    for key, cls in (("sac", SACConfig), ("skill", SkillConfig), ("feedback", FeedbackConfig), ("scale", ScaleConfig),
-                     ("cdp", CDPConfig)):
-        sub = {_renamed(key, k): tuple(v) if isinstance(v, list) else v for k, v in d.get(key, {}).items()}
-        d[key] = cls(**sub)
-    d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-    d["variants"] = tuple(tuple(tuple(kv) for kv in v) for v in d.get("variants", ()))
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
-    cfg = TrainConfig(**{k: v for k, v in d.items() if k in names})
-    validate(cfg)
-    return cfg
 
 
 def _renamed(group: str, name: str) -> str:
@@ -425,52 +296,139 @@ def _renamed(group: str, name: str) -> str:
     return RENAMED.get(f"{group}.{name}", f"{group}.{name}").split(".", 1)[1]
 
 
-def make_config(env: str = "nav2d", method: str = "hasd", preset: str = "quick", **overrides: Any) -> TrainConfig:
-    """Resolve a preset for `env`, apply overrides (nested ones as 'sac.utd' style keys), validate."""
-    if preset not in PRESETS:
-        raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
-    values = {"paper": paper_preset, "fast": fast_preset, "quick": quick_preset}[preset](env)
-    values.update(env=env, method=method, preset=preset)
-    if method in GOAL_METHODS:
-        values.update(cdp_preset(preset, {**values, "steps": overrides.get("steps") or values["steps"]}))
-    nested: dict[str, dict[str, Any]] = {}
-    for k, v in overrides.items():
-        if v is None and "." not in k:  # an unset top-level flag (--steps ...); a nested None is a value
-            continue
-        if "." in k:
-            group, name = RENAMED.get(k, k).split(".", 1)
-            nested.setdefault(group, {})[name] = v
-        else:
-            values[k] = v
-    top = {f.name for f in dataclasses.fields(TrainConfig)}
-    bad = [k for k in values if k not in top]
-    if bad:
-        raise ConfigError(f"unknown option {bad[0]!r}")
-    cfg = TrainConfig(**values)
-    for group, kv in nested.items():
-        if group not in ("sac", "skill", "feedback", "scale", "cdp"):
-            raise ConfigError(f"unknown option group {group!r}")
-        sub = getattr(cfg, group)
-        bad = [n for n in kv if n not in {f.name for f in dataclasses.fields(sub)}]
-        if bad:
-            raise ConfigError(f"unknown option {group}.{bad[0]}")
-        cfg = replace(cfg, **{group: replace(sub, **kv)})
+def config_from_dict(d: dict[str, Any]) -> TrainConfig:
+    """Inverse of TrainConfig.to_dict (lists back to tuples, renamed options under their new names, the
+    method's and env's options from the keys older files kept them under), validated: how a config.json
+    is read."""
+    import envs_mjx
+
+    d = dict(d)
+    tup = lambda v: tuple(v) if isinstance(v, list) else v  # noqa: E731
+    for key, cls in GROUPS.items():
+        names = {f.name for f in dataclasses.fields(cls)}
+        sub = {_renamed(key, k): tup(v) for k, v in d.get(key, {}).items()}
+        d[key] = cls(**{k: v for k, v in sub.items() if k in names})
+    method = _REGISTRY.get(d.get("method", ""))
+    if method is not None and method.options_type is not None:
+        sub = d.get("options") or method.options_from_legacy(d) or {}
+        d["options"] = method.options_type(**{k: tup(v) for k, v in sub.items()})
+    else:
+        d["options"] = None
+    env_type = envs_mjx.options_type(d["env"]) if d.get("env") in envs_mjx.ENVS else None
+    if env_type is not None:
+        names = {f.name for f in dataclasses.fields(env_type)}
+        sub = d.get("env_options") or {k: d[k] for k in names if k in d}  # older files: top-level fields
+        d["env_options"] = env_type(**sub)
+    else:
+        d["env_options"] = None
+    d = {k: tup(v) for k, v in d.items()}
+    d["variants"] = tuple(tuple(tuple(kv) for kv in v) for v in d.get("variants", ()))
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    cfg = TrainConfig(**{k: v for k, v in d.items() if k in names})
     validate(cfg)
     return cfg
 
 
+def _grouped(overrides: dict[str, Any]) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """Overrides split into top-level fields and {group: {name: value}} (old names renamed); an unset
+    top-level flag (None) is dropped, a nested None is a value."""
+    top: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
+    for k, v in overrides.items():
+        if "." in k:
+            group, name = RENAMED.get(k, k).split(".", 1)
+            nested.setdefault(group, {})[name] = v
+        elif v is not None:
+            top[k] = v
+    return top, nested
+
+
+def _apply(cfg: TrainConfig, top: dict[str, Any], nested: dict[str, dict[str, Any]]) -> TrainConfig:
+    """`cfg` with top-level and grouped overrides, each name checked against its dataclass."""
+    names = {f.name for f in dataclasses.fields(TrainConfig)} - {"options", "env_options"}
+    bad = [k for k in top if k not in names]
+    if bad:
+        import envs_mjx
+
+        env_type = envs_mjx.options_type(cfg.env) if cfg.env in envs_mjx.ENVS else None
+        if env_type is not None and bad[0] in {f.name for f in dataclasses.fields(env_type)}:
+            raise ConfigError(f"{bad[0]} is an option of the env: set it as {ENV_GROUP}.{bad[0]}")
+        raise ConfigError(f"unknown option {bad[0]!r}")
+    cfg = replace(cfg, **top)
+    for group, kv in nested.items():
+        cls = _group_class(group, cfg.method, cfg.env)
+        if cls is None:
+            raise ConfigError(f"unknown option group {group!r}")
+        bad = [n for n in kv if n not in {f.name for f in dataclasses.fields(cls)}]
+        if bad:
+            raise ConfigError(f"unknown option {group}.{bad[0]}")
+        where = _field_of(cfg, group)
+        cfg = replace(cfg, **{where: replace(getattr(cfg, where), **kv)})
+    return cfg
+
+
+def make_config(env: str, method: str, preset: str = "quick", **overrides: Any) -> TrainConfig:
+    """Resolve a preset for `env` and `method`, apply overrides (nested ones as 'sac.utd' style keys), validate.
+
+    Order: the defaults, the preset's values for the env (`hasd_jax.presets`), the run length asked for,
+    the method's preset tweaks (`Method.preset`, e.g. its own schedule), then every override."""
+    import envs_mjx
+
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    if env not in envs_mjx.ENVS:
+        raise ConfigError(f"unknown env {env!r}; known: {', '.join(envs_mjx.registered())}")
+    if method not in _REGISTRY:
+        raise ConfigError(f"unknown method {method!r}; known: {', '.join(_REGISTRY)}")
+    plugin = _REGISTRY[method]
+    env_type = envs_mjx.options_type(env)
+    cfg = TrainConfig(env=env, method=method, preset=preset, options=plugin.default_options(),
+                      env_options=env_type() if env_type is not None else None)
+    cfg = _apply(cfg, *_grouped(presets.values(preset, env)))
+    if overrides.get("steps") is not None:
+        cfg = replace(cfg, steps=overrides["steps"])
+    cfg = _apply(cfg, *_grouped(plugin.preset(preset, cfg)))
+    cfg = _apply(cfg, *_grouped(overrides))
+    validate(cfg)
+    return cfg
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation
 def _check(ok: bool, msg: str) -> None:
     if not ok:
         raise ConfigError(msg)
 
 
+def _check_types(cfg: TrainConfig) -> None:
+    """Each field of a group holds its annotation's kind: an integer where an int is declared (1.5 is no
+    count of queries), a real number where a float is, true or false where a bool is."""
+    groups = [(g, getattr(cfg, g)) for g in GROUPS]  # the top-level fields have checks of their own
+    groups += [(g, obj) for g, obj in ((_options_group(cfg.method), cfg.options), (ENV_GROUP, cfg.env_options))
+               if g and obj is not None]
+    for group, obj in groups:
+        for f in dataclasses.fields(obj):
+            v, kind, key = getattr(obj, f.name), str(f.type), f"{group}.{f.name}" if group else f.name
+            if kind == "int":
+                _check(isinstance(v, int) and not isinstance(v, bool), f"{key} must be an integer, got {v!r}")
+            elif kind in ("float", "float | None"):
+                _check((v is None and kind != "float") or (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                           and not math.isnan(v)),
+                       f"{key} must be a number, got {v!r}")
+            elif kind == "bool":
+                _check(isinstance(v, bool), f"{key} must be true or false, got {v!r}")
+
+
 def validate(cfg: TrainConfig) -> None:
-    """Every range and name in one place; raises ConfigError with one line."""
-    from envs_mjx import registered
+    """Every range and name in one place (the env's options and the method's own checks called from
+    here); raises ConfigError with one line."""
+    import envs_mjx
     from envs_mjx.teachers import teacher_names
 
-    _check(cfg.env in registered(), f"unknown env {cfg.env!r}; known: {', '.join(registered())}")
-    _check(cfg.method in METHODS, f"unknown method {cfg.method!r}; known: {', '.join(METHODS)}")
+    _check(cfg.env in envs_mjx.ENVS, f"unknown env {cfg.env!r}; known: {', '.join(envs_mjx.registered())}")
+    _check(cfg.method in _REGISTRY, f"unknown method {cfg.method!r}; known: {', '.join(_REGISTRY)}")
+    plugin = _REGISTRY[cfg.method]
+    _check_types(cfg)
     for name in ("steps", "num_envs", "seeds", "chunk", "eval_skills", "buffer_size", "checkpoint_every"):
         v = getattr(cfg, name)
         _check(isinstance(v, int) and not isinstance(v, bool) and v > 0, f"{name} must be a positive integer, got {v!r}")
@@ -478,26 +436,26 @@ def validate(cfg: TrainConfig) -> None:
            f"curve_skills must be an integer >= 0, got {cfg.curve_skills!r}")
     _check(cfg.seed >= 0, f"seed must be >= 0, got {cfg.seed}")
     _check(cfg.steps >= cfg.num_envs, "steps must be at least num_envs")
-    is_room = cfg.env.startswith(("hazard_room", "push_room"))
-    if cfg.integrator:
-        from envs_mjx.rooms.room import INTEGRATORS
-
-        _check(is_room, f"integrator is an MJX room option; {cfg.env!r} has no integrator to set")
-        _check(cfg.integrator in INTEGRATORS, f"unknown integrator {cfg.integrator!r}; choose from {', '.join(INTEGRATORS)}")
-    for name in ("solver_iterations", "ls_iterations"):
-        v = getattr(cfg, name)
-        _check(isinstance(v, int) and not isinstance(v, bool) and v >= 0,
-               f"{name} must be an integer >= 0 (0 = MuJoCo's default), got {v!r}")
-        _check(v == 0 or is_room, f"{name} is an MJX room option; {cfg.env!r} has no constraint solver to set")
-    _check(isinstance(cfg.unroll_substeps, bool), f"unroll_substeps must be true or false, got {cfg.unroll_substeps!r}")
-    _check(not cfg.unroll_substeps or is_room, f"unroll_substeps is an MJX room option; {cfg.env!r} has no substeps")
+    env_type = envs_mjx.options_type(cfg.env)
+    if env_type is None:
+        _check(cfg.env_options is None, f"{cfg.env} has no env options to set")
+    else:
+        _check(isinstance(cfg.env_options, env_type), f"env_options of {cfg.env} must be a {env_type.__name__}")
+        try:
+            cfg.env_options.check()
+        except ValueError as e:
+            raise ConfigError(f"{ENV_GROUP}.{e}") from None
+    if plugin.options_type is None:
+        _check(cfg.options is None, f"{cfg.method} has no options to set")
+    else:
+        _check(isinstance(cfg.options, plugin.options_type),
+               f"options of {cfg.method} must be a {plugin.options_type.__name__}")
     _check(len(cfg.alphas) > 0, "alphas must not be empty")
     for a in tuple(cfg.alphas) + tuple(cfg.alpha_set):
         _check(math.isfinite(a), f"alpha must be finite, got {a}")
         _check(a >= 0, f"alpha must be >= 0 for training, got {a} (the paper warns that a negative alpha "
                        "learns skills contrary to human values)")
     _check_budgets(cfg)
-    _check_variants(cfg)
     s, k, f = cfg.sac, cfg.skill, cfg.feedback
     for name in ("utd", "policy_delay", "batch_size", "n_critics", "n_quantiles"):
         _check(getattr(s, name) > 0, f"sac.{name} must be positive")
@@ -537,43 +495,35 @@ def validate(cfg: TrainConfig) -> None:
         _check(last < cfg.steps, f"feedback schedule does not fit: the last session is at step {last} but the run "
                                  f"has {cfg.steps} steps (lower feedback.sessions/frequency/start or raise steps)")
     _check(cfg.buffer_size >= 2 * cfg.num_envs, "buffer_size too small")
-    _check(cfg.smerl_bonus in ("dsd", "diayn"), f"smerl_bonus must be 'dsd' or 'diayn', got {cfg.smerl_bonus!r}")
-    _check(cfg.smerl_epsilon >= 0 and cfg.smerl_weight >= 0, "smerl_epsilon and smerl_weight must be >= 0")
-    c = cfg.cdp
-    for name in ("codes", "code_dim", "fit_steps", "fit_batch", "fit_samples", "knn"):
-        v = getattr(c, name)
-        _check(isinstance(v, int) and not isinstance(v, bool) and v > 0,
-               f"cdp.{name} must be a positive integer, got {v!r}")
-    _check(c.codes >= 2, "cdp.codes must be at least 2")
-    _check(0.0 <= c.beta < 1.0, f"cdp.beta must be in [0, 1), got {c.beta}")
-    _check(c.lr > 0 and c.commitment >= 0 and c.pref_weight >= 0,
-           "cdp.lr must be > 0, cdp.commitment and cdp.pref_weight >= 0")
-    _check(c.fit_samples >= c.codes, "cdp.fit_samples must be at least cdp.codes")
-    _check(c.knn < c.fit_batch and c.knn < cfg.sac.batch_size, "cdp.knn must be below sac.batch_size and cdp.fit_batch")
-    if cfg.method in GOAL_METHODS:
-        _check(cfg.skill.z_dim >= 2, "cdp maps z to a code by the angle of its first two dims: "
-                                     "skill.z_dim must be >= 2")
-        _check(0 < c.switch < cfg.steps, f"cdp.switch must be in (0, steps), got {c.switch}")
-        last = f.start + (f.sessions - 1) * f.frequency
-        _check(last < c.switch, f"cdp: the last feedback session (step {last}) must come before cdp.switch "
-                                f"({c.switch}): the preferred region is fit once, at the switch")
+    plugin.check(cfg)
+    _check_variants(cfg)
 
 
-def _field_type(key: str) -> str:
-    """The annotation of a dotted key's field, as written ('float', 'int', 'float | None', ...)."""
+def field_type(key: str, method: str, env: str) -> str | None:
+    """The annotation of a dotted key's field as written ('float', 'int', 'float | None',
+    'tuple[int, ...]'), for `method` on `env`; None for a key no field has."""
     group, _, name = key.rpartition(".")
-    cls = GROUPS[group] if group else TrainConfig
-    return str(next(f.type for f in dataclasses.fields(cls) if f.name == name))
+    cls = _group_class(RENAMED.get(key, key).rpartition(".")[0], method, env) if group else TrainConfig
+    name = RENAMED.get(key, key).rpartition(".")[2]
+    f = next((f for f in dataclasses.fields(cls) if f.name == name), None) if cls is not None else None
+    return None if f is None else str(f.type)
 
 
-def check_settings_key(key: str) -> None:
-    """A key a variant or --sweep may set: a per-run field (ConfigError naming the problem otherwise)."""
-    if key in per_run_keys():
+def _field_type(key: str, cfg: TrainConfig | None = None) -> str:
+    return field_type(key, cfg.method, cfg.env) if cfg is not None else (
+        field_type(key, "", "") or "float")
+
+
+def check_settings_key(key: str, cfg: TrainConfig | None = None) -> None:
+    """A key a variant or --sweep may set: a per-run field (ConfigError naming the problem otherwise;
+    `cfg` adds its method's options)."""
+    keys = per_run_keys(cfg)
+    if key in keys:
         return
-    if key in known_keys():
+    if key in known_keys(cfg):
         raise ConfigError(f"{key} changes shapes or code paths, so it cannot differ between the runs of one "
-                          f"compiled group: run one group per value (per-run keys: {', '.join(per_run_keys())})")
-    raise ConfigError(f"unknown option {key!r} to sweep (per-run keys: {', '.join(per_run_keys())})")
+                          f"compiled group: run one group per value (per-run keys: {', '.join(keys)})")
+    raise ConfigError(f"unknown option {key!r} to sweep (per-run keys: {', '.join(keys)})")
 
 
 def _check_variants(cfg: TrainConfig) -> None:
@@ -587,8 +537,8 @@ def _check_variants(cfg: TrainConfig) -> None:
     for v in cfg.variants:
         _check(isinstance(v, tuple) and len(v) > 0, f"a variant must set at least one key, got {v!r}")
         for key, value in v:
-            check_settings_key(key)
-            kind = _field_type(key)
+            check_settings_key(key, cfg)
+            kind = _field_type(key, cfg)
             ok = (isinstance(value, int) and not isinstance(value, bool)) if kind == "int" else (
                 isinstance(value, (int, float)) and not isinstance(value, bool))
             _check(ok, f"{key} takes {'an integer' if kind == 'int' else 'a number'}, got {value!r}")
@@ -598,23 +548,22 @@ def _check_variants(cfg: TrainConfig) -> None:
             raise ConfigError(f"variant {' '.join(f'{k}={x}' for k, x in v)}: {e}") from None
 
 
-def sweep_variants(sweep: dict[str, tuple[Any, ...]]) -> tuple[tuple[tuple[str, Any], ...], ...]:
+def sweep_variants(sweep: dict[str, tuple[Any, ...]], cfg: TrainConfig | None = None
+                   ) -> tuple[tuple[tuple[str, Any], ...], ...]:
     """`--sweep`'s product grid as variants, the first key slowest: {'a': (1, 2), 'b': (3,)} ->
-    ((('a', 1), ('b', 3)), (('a', 2), ('b', 3)))."""
-    import itertools
-
+    ((('a', 1), ('b', 3)), (('a', 2), ('b', 3))) (`cfg` adds its method's options to the keys)."""
     for key, values in sweep.items():
-        check_settings_key(key)
+        check_settings_key(key, cfg)
         _check(len(values) > 0, f"sweep {key} has no values")
         _check(len(set(values)) == len(values), f"sweep {key} repeats a value: {values}")
     keys = list(sweep)
     return tuple(tuple(zip(keys, combo)) for combo in itertools.product(*(sweep[k] for k in keys)))
 
 
-def parse_sweep_value(key: str, text: str) -> Any:
+def parse_sweep_value(key: str, text: str, cfg: TrainConfig | None = None) -> Any:
     """One value of `--sweep key=v1,v2` in its field's type (an integer field takes integers only)."""
-    check_settings_key(key)
-    kind = _field_type(key)
+    check_settings_key(key, cfg)
+    kind = _field_type(key, cfg)
     try:
         number = float(text)
     except ValueError:
@@ -645,8 +594,8 @@ def _check_budgets(cfg: TrainConfig) -> None:
     _check(isinstance(cfg.budgets, (tuple, list)), f"budgets must be a tuple of integers, got {cfg.budgets!r}")
     if not cfg.budgets:
         return
-    _check(cfg.uses_feedback, f"budgets apply to methods with a reward model ({', '.join(FEEDBACK_METHODS)}); "
-                              f"{cfg.method} has none")
+    with_model = ", ".join(n for n, m in _REGISTRY.items() if m.reward_model)
+    _check(cfg.uses_feedback, f"budgets apply to methods with a reward model ({with_model}); {cfg.method} has none")
     for b in cfg.budgets:
         _check(isinstance(b, int) and not isinstance(b, bool) and b > 0,
                f"budgets must be positive integers, got {b!r}")

@@ -8,3 +8,8 @@ class ConfigError(ValueError):
 
 class RunFailed(RuntimeError):
     """Training stopped on a non-finite value; the message names the module. The CLI exits with 3."""
+
+
+class CheckpointError(ConfigError):
+    """A checkpoint that cannot be restored (broken, or of another format or state layout). A ConfigError,
+    so the CLI prints it as one line and exits with code 2; its message says what broke and what to do."""

@@ -1,5 +1,6 @@
-"""Evaluation: skill rollouts, coverage, alignment, Pareto fronts and hypervolume, and a trained group's
-evaluation into its run directory (eval/, plots/; docs/design.md).
+"""A trained group's evaluation into its run directory (eval/, plots/; docs/design.md): each run's
+skills rolled out (`hasd_jax.rollouts`) and scored (`hasd_jax.metrics`), r_psi's agreement with the
+ground truth, the collapse probe (`hasd_jax.probe`), the rollouts.npz files and the learning curve.
 
 Metrics are computed from `rollouts.npz` alone (plus the env's RoomSpec), so they can be recomputed
 for any saved run.
@@ -8,133 +9,29 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs_mjx.core import RoomSpec
-from hasd_jax import plots, preference, probe, reward_scale, sharding, tqc
+from hasd_jax import plots, preference, probe, reward_scale, sharding
 from hasd_jax.config import TrainConfig
 from hasd_jax.methods import get_method
-from hasd_jax.rundir import RunDir, write_json
+from hasd_jax.metrics import metrics_from_rollouts
+from hasd_jax.rollouts import eval_key, host_actors, make_rollout, rollout_skills
+from hasd_jax.rundir import RunDir, atomic_write, write_json
 from hasd_jax.train import Trainer, run_config
 
-Rollout = Callable[[Any, jax.Array, jax.Array, jax.Array], dict]
 
-
-def make_rollout(trainer: Trainer, sample_actions: bool = False) -> Rollout:
-    """The jitted rollout of `trainer`'s env and policy: (actor_params, key, z, alpha) -> arrays.
-
-    Build it once per trainer and pass it to `rollout_skills`, so every run and alpha of a group
-    reuses one compilation. `sample_actions` draws from the policy instead of taking its mean
-    action (LSD's convention): Nav2D's heading wraps at a0 = +-1, where a wide Gaussian's samples and
-    its mean can point opposite ways, so the two can tell different stories about a skill.
-    """
-    return jax.jit(lambda params, key, z, alpha: _rollout(trainer, params, key, z, alpha, trainer.horizon,
-                                                          sample_actions))
-
-
-def rollout_skills(trainer: Trainer, actor_params: Any, key: jax.Array, num: int, alpha: float | None = None,
-                   z: jax.Array | None = None, rollout: Rollout | None = None) -> dict[str, np.ndarray]:
-    """Roll out `num` skills z ~ N(0, I) with the mean action for one episode each.
-
-    Returns xy (num, T+1, 2) of the coverage object (agent, or box in Push-Room), agent_xy, z,
-    alpha (num,), gt_reward (num, T), cost (num, T) and box_xy where the env has a box.
-    """
-    kz, kr = jax.random.split(key)
-    if z is None:
-        z = trainer.sample_z(kz, (num, trainer.cfg.skill.z_dim))
-    a = jnp.full((num,), 0.0 if alpha is None else alpha, jnp.float32)
-    rollout = rollout or make_rollout(trainer)
-    return jax.device_get(rollout(actor_params, kr, z, a))
-
-
-# On CPU, skills roll out in vmapped batches of this many. jaxlib 0.10's CPU Cholesky (LAPACK potrf)
-# splits a large batch over the intra-op thread pool and waits for the pieces; MJX runs two of them
-# at once, and on a 2-thread pool both waiters hold the threads their pieces need. Doggo deadlocked
-# at 128 envs and ran at 96 on this project's 2-core machine (docs/fidelity.md, platform notes).
-CPU_ROLLOUT_BATCH = 64
-
-
-def rollout_batch(num: int) -> int:
-    """The vmapped batch of an evaluation rollout: all `num` skills at once on an accelerator, chunks
-    of CPU_ROLLOUT_BATCH (run one after another inside the same program) on CPU."""
-    return min(num, CPU_ROLLOUT_BATCH) if jax.default_backend() == "cpu" else num
-
-
-def _rollout(trainer: Trainer, actor_params, key, z, alpha, T, sample_actions: bool = False):
-    env = trainer.env
-
-    def one(k, zi, ai):
-        s0 = env.reset(k)
-        step_keys = jax.random.split(jax.random.fold_in(k, 1), T)
-
-        def body(s, kt):
-            obs = trainer.policy_obs(s.obs, zi, ai)
-            action = tqc.act(trainer.sac_m, actor_params, obs, kt if sample_actions else None)
-            s = env.step(s, action)
-            out = {"pos": s.info["pos"], "reward": s.reward, "cost": s.info["cost"]}
-            if "box" in s.info:
-                out["box"] = s.info["box"]
-            return s, out
-
-        _, traj = jax.lax.scan(body, s0, step_keys)
-        first = {"pos": s0.info["pos"][None]}
-        if "box" in s0.info:
-            first["box"] = s0.info["box"][None]
-        res = {
-            "agent_xy": jnp.concatenate([first["pos"], traj["pos"]], 0),
-            "gt_reward": traj["reward"],
-            "cost": traj["cost"],
-        }
-        if "box" in traj:
-            res["box_xy"] = jnp.concatenate([first["box"], traj["box"]], 0)
-        return res
-
-    keys = jax.random.split(key, z.shape[0])
-    out = jax.lax.map(lambda args: one(*args), (keys, z, alpha), batch_size=rollout_batch(z.shape[0]))
-    out["xy"] = out.get("box_xy", out["agent_xy"]) if trainer.env.room.coverage_key == "box" else out["agent_xy"]
-    out["z"] = z
-    out["alpha"] = alpha
-    return out
-
-
-def coverage_bins(xy: np.ndarray, room: RoomSpec) -> int:
-    """Distinct bin_size x bin_size bins visited by any skill at any step."""
-    pts = np.asarray(xy, np.float64).reshape(-1, 2)
-    cells = np.floor(pts / room.bin_size).astype(np.int64)
-    return int(len(np.unique(cells, axis=0)))
-
-
-def metrics_from_rollouts(r: dict[str, np.ndarray], room: RoomSpec) -> dict[str, float]:
-    """coverage, coverage_norm, alignment (mean GT return), alignment_norm, hazard_rate."""
-    cov = coverage_bins(r["xy"], room)
-    ret = np.asarray(r["gt_reward"], np.float64).sum(-1)
-    lo, hi = room.alignment_bounds
-    out = {
-        "coverage": cov,
-        "coverage_norm": cov / room.bins_in_room(),
-        "alignment": float(ret.mean()),
-        "alignment_norm": float((ret.mean() - lo) / (hi - lo)),
-        "alignment_std": float(ret.std()),
-        "hazard_rate": float(np.asarray(r["cost"]).mean()),
-        "skills_in_hazard": float((np.asarray(r["cost"]).sum(-1) > 0).mean()),
-        "num_skills": int(ret.shape[0]),
-    }
-    if "agent_xy" in r and room.coverage_key == "box":
-        out["agent_coverage"] = coverage_bins(r["agent_xy"], room)
-    return out
-
-
+# -------------------------------------------------------------------------------------------
+# rollouts.npz: a run's evaluated skills on disk
 def save_rollouts(path: str, r: dict[str, np.ndarray]) -> None:
-    """Write rollouts.npz atomically (tmp file + rename)."""
+    """Write rollouts.npz atomically (`rundir.atomic_write`)."""
     keep = {k: np.asarray(v, np.float32) for k, v in r.items() if k in
             ("xy", "agent_xy", "z", "alpha", "gt_reward", "cost", "box_xy")}
-    tmp = path + ".tmp.npz"
-    np.savez_compressed(tmp, **keep)
-    os.replace(tmp, path)
+    with atomic_write(path) as tmp:
+        np.savez_compressed(tmp, **keep)
 
 
 def load_rollouts(path: str) -> dict[str, np.ndarray]:
@@ -153,61 +50,13 @@ def load_rollouts(path: str) -> dict[str, np.ndarray]:
 
 
 # -------------------------------------------------------------------------------------------
-# Pareto front and hypervolume (maximisation of both objectives)
-def pareto_mask(points: Sequence[Sequence[float]]) -> np.ndarray:
-    """Which points no other point dominates."""
-    p = np.asarray(points, np.float64).reshape(-1, 2)
-    return np.asarray([not np.any(np.all(p >= q, axis=1) & np.any(p > q, axis=1)) for q in p], bool)
-
-
-def pareto_front(points: Sequence[Sequence[float]]) -> np.ndarray:
-    """Non-dominated points, sorted by the first objective."""
-    p = np.asarray(points, np.float64).reshape(-1, 2)
-    front = np.unique(p[pareto_mask(p)], axis=0)
-    return front[np.argsort(front[:, 0])]
-
-
-def hypervolume_2d(points: Sequence[Sequence[float]], reference: tuple[float, float] = (0.0, 0.0)) -> float:
-    """Exact 2-D hypervolume dominated by `points` above `reference` (both maximised)."""
-    p = np.asarray(points, np.float64).reshape(-1, 2)
-    p = p[np.all(p > np.asarray(reference), axis=1)]
-    if len(p) == 0:
-        return 0.0
-    front = pareto_front(p)  # ascending x => descending y
-    # sweep from the largest x down: each point adds a rectangle to the previous y level
-    hv, prev_y = 0.0, reference[1]
-    for x, y in front[::-1]:
-        if y > prev_y:
-            hv += (x - reference[0]) * (y - prev_y)
-            prev_y = y
-    return float(hv)
-
-
-# -------------------------------------------------------------------------------------------
 # A trained group's evaluation, written into its run directory
-def eval_key(seed: int) -> jax.Array:
-    """The key a run of this seed draws its evaluated skills from, so that every tool that rolls out a
-    run's skills again (the alpha grid, the frames) shows the same ones."""
-    return jax.random.PRNGKey(10_000 + seed)
-
-
 def eval_alphas(cfg: TrainConfig, alphas: tuple[float, ...] | None) -> tuple[float, ...] | None:
     """The alphas `evaluate_group` rolls out: those asked, else an alpha-input method's training set,
     else None (each run at its own alpha)."""
     if alphas is not None:
         return tuple(alphas)
     return tuple(cfg.alpha_set) if get_method(cfg.method).alpha_input else None
-
-
-def host_actors(states: Any) -> Any | None:
-    """Every run's actor as host arrays, or None on a process that does not write. A sharded
-    state's shards may sit on other hosts, and gathering them is collective: every process calls this."""
-    actors = states.sac.actor
-    if sharding.is_sharded(actors):
-        actors = sharding.to_host(actors)
-        if not sharding.is_writer():
-            return None
-    return actors
 
 
 def learning_curve(trainer: Trainer, runs: list[dict]) -> Callable[[Any], list[dict] | None]:
@@ -329,7 +178,10 @@ def evaluate_group(group: RunDir | str, trainer: Trainer, states: Any, trained_s
             plots.probe_figure(run.plot("probe"), rays, r_psi, dphi, probe_metrics["probe_alpha"], probe_metrics,
                                scorer=scorer, unit_z=reward_scale.unit_z(trainer.scale_mode),
                                title=f"{cfg.method} {r['name']}")
-        metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], "alpha": r["alpha"],
+        # evaluated at several alphas, the top-level numbers pool them: no alpha of its own is claimed
+        pooled = {"alpha": None, "pooled_over_alphas": [float(a) for a in alphas]} if alphas is not None else {
+            "alpha": r["alpha"]}
+        metrics.update({"env": cfg.env, "method": cfg.method, "seed": r["seed"], **pooled,
                         **({"budget": r["budget"]} if "budget" in r else {}),
                         **({"settings": r["settings"]} if "settings" in r else {}),
                         "steps": int(trained_steps), "configured_steps": cfg.steps})
@@ -343,7 +195,8 @@ def evaluate_group(group: RunDir | str, trainer: Trainer, states: Any, trained_s
         box = [p["box_xy"] for _, p in parts] if "box_xy" in merged else None
         plots.skills_figure(run.plot("skills_sampled" if sample_actions else "skills"),
                             [(t, p["agent_xy"], p["z"]) for t, (_, p) in zip(titles, parts)], trainer.env.room, box)
-        plots.curves_figure(run.plot("curves"), run.read_metrics())
+        plots.curves_figure(run.plot("curves"), run.read_metrics(), series=run.read_episodes(),
+                            session_steps=[(s + 1) * cfg.num_envs for s in trainer.feedback_steps])
         results[r["name"]] = metrics
     return results
 

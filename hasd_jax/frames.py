@@ -112,7 +112,7 @@ def render_group(group: RunDir | str, skills: int = 4, frames: int = 6, alpha: f
     alpha-HaSD, 0 for methods without alpha)."""
     import jax
 
-    from hasd_jax import evaluate, plots, runner
+    from hasd_jax import evaluate, plots, rollouts, runner
 
     rd = RunDir.of(group)
     cfg, table = rd.load()
@@ -127,11 +127,11 @@ def render_group(group: RunDir | str, skills: int = 4, frames: int = 6, alpha: f
         if restored is None:
             raise ConfigError(f"no checkpoint in {rd.checkpoints}")
         _, _, trainer, _, states = restored
-        actors = evaluate.host_actors(states)
+        actors = rollouts.host_actors(states)
         paths = []
         for i, r in enumerate(table):
             a = float(alpha) if alpha is not None else evaluate.probe_alpha(trainer, r)
-            z = trainer.sample_z(evaluate.eval_key(r["seed"]), (skills, cfg.skill.z_dim))
+            z = trainer.sample_z(rollouts.eval_key(r["seed"]), (skills, cfg.skill.z_dim))
             qpos = skill_qpos(trainer, jax.tree.map(lambda x: x[i], actors), z, a)
             steps = np.linspace(0, qpos.shape[1] - 1, frames).round().astype(int)
             images = [[render_qpos(trainer.env, renderer, qpos[k, t]) for t in steps] for k in range(skills)]

@@ -1,6 +1,8 @@
-"""The chunk loop: jitted chunks of the scan until the run's end, with hooks between them.
+"""The chunk loop: jitted chunks of the scan until the run's end, with hooks between them, for every
+trainer (the skill trainer, sharded or not, and the downstream meta-controller).
 
     states, step = run_chunks(trainer, chunk, states, step, hooks)
+    trainer, states, logs = train(cfg)          # a whole group in memory, no files
 
 A hook sees the state before each chunk (and may replace it: the human teacher's session) and each
 chunk's result after it (the NaN guard, the metrics log, the checkpointer, the progress bar). Hooks
@@ -21,7 +23,8 @@ import numpy as np
 from hasd_jax import checkpoint, sharding
 from hasd_jax.errors import RunFailed
 from hasd_jax.rundir import RunPaths
-from hasd_jax.train import Trainer, summarise
+from hasd_jax.scan import summarise
+from hasd_jax.train import Trainer, make_trainer, run_inputs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,10 +35,12 @@ class Chunk:
     length: int  # scan steps of this chunk
     index: int  # chunks run by this call, this one excluded
     states: Any
-    log: dict  # `train.summarise`'s per-run means of the chunk's metrics
+    log: dict  # `scan.summarise`'s per-run means of the chunk's metrics
     seconds: float  # the chunk's wall time
+    # per run, the chunk's episode ends: {"env_step": [...], "episode_return": [...], "episode_cost": [...]}
+    episodes: list[dict] = dataclasses.field(default_factory=list)
 
-    def env_steps(self, trainer: Trainer) -> int:
+    def env_steps(self, trainer: Any) -> int:
         return self.step * trainer.cfg.num_envs
 
 
@@ -52,10 +57,11 @@ class Hook:
         pass
 
 
-def run_chunks(trainer: Trainer, chunk: Callable, states: Any, step: int, hooks: Sequence[Hook] = (),
+def run_chunks(trainer: Any, chunk: Callable, states: Any, step: int, hooks: Sequence[Hook] = (),
                stop_after_chunks: int | None = None) -> tuple[Any, int]:
-    """Run `chunk` (the jitted `Trainer.chunk`) from scan step `step` to the run's end, or for
-    `stop_after_chunks` chunks; returns the states and the scan step reached."""
+    """Run `chunk` (a trainer's jitted chunk) from scan step `step` to the run's end, or for
+    `stop_after_chunks` chunks; returns the states and the scan step reached. `trainer` gives
+    `total_steps`, `next_chunk(step)` and `cfg.num_envs` (env steps per scan step)."""
     index = 0
     try:
         while step < trainer.total_steps:
@@ -68,7 +74,8 @@ def run_chunks(trainer: Trainer, chunk: Callable, states: Any, step: int, hooks:
             seconds = time.time() - t0
             step += n
             done = Chunk(step=step, length=n, index=index, states=states,
-                         log=summarise(m, step * trainer.cfg.num_envs), seconds=seconds)
+                         log=summarise(m, step * trainer.cfg.num_envs), seconds=seconds,
+                         episodes=episode_ends(m, step - n, trainer.cfg.num_envs))
             for h in hooks:
                 h.after(done)
             index += 1
@@ -78,6 +85,40 @@ def run_chunks(trainer: Trainer, chunk: Callable, states: Any, step: int, hooks:
         for h in hooks:
             h.close()
     return states, step
+
+
+def episode_ends(metrics: dict, step0: int, num_envs: int) -> list[dict]:
+    """Per run, the env step, return and cost of each episode end of a chunk's (length, runs) metrics
+    (finite only at an episode's last step): a learning curve finer than one point per chunk."""
+    if "episode_return" not in metrics:
+        return []
+    ret, cost = (np.asarray(metrics[k], np.float64) for k in ("episode_return", "episode_cost"))
+    out = []
+    for i in range(ret.shape[1]):
+        t = np.flatnonzero(np.isfinite(ret[:, i]))
+        out.append({"env_step": ((step0 + t + 1) * num_envs).tolist(), "episode_return": ret[t, i].tolist(),
+                    "episode_cost": cost[t, i].tolist()})
+    return out
+
+
+@dataclasses.dataclass
+class Logs(Hook):
+    """Every chunk's per-run means (`scan.summarise`), in memory."""
+
+    lines: list[dict] = dataclasses.field(default_factory=list)
+
+    def after(self, chunk: Chunk) -> None:
+        self.lines.append(chunk.log)
+
+
+def train(cfg: Any, teacher: Any = None, hooks: Sequence[Hook] = ()) -> tuple[Trainer, Any, list[dict]]:
+    """Train a whole run group in memory (no files); returns the trainer, final states and every
+    chunk's per-run means."""
+    trainer = make_trainer(cfg, teacher)
+    init, chunk = trainer.jitted()
+    logs = Logs()
+    states, _ = run_chunks(trainer, chunk, init(run_inputs(cfg)), 0, [*hooks, logs])
+    return trainer, states, logs.lines
 
 
 # -----------------------------------------------------------------------------------------
@@ -91,10 +132,8 @@ def finite_report(trainer: Trainer, states: Any, log: dict) -> str | None:
                ("phi", "phi_loss", states.phi.params)]
     if states.reward is not None:
         modules.append(("reward model", None, states.reward.params))
-    if states.disc is not None:
-        modules.append(("discriminator", "disc_loss", states.disc.params))
-    if states.extra is not None and trainer.method.extra_module is not None:
-        modules.append((*trainer.method.extra_module, states.extra.params))
+    if states.extra is not None:
+        modules += trainer.method.nan_report(states.extra)
     for name, loss_key, params in modules:
         if loss_key is not None and np.any(np.isinf(np.asarray(log.get(loss_key, []), np.float64))):
             return f"{name} loss is not finite"
@@ -154,6 +193,8 @@ class MetricsLog(Hook):
                 rec["reward_accuracy"] = float(reward.accuracy[i])
                 rec["reward_labels"] = int(reward.data.valid[i].sum())
             run.append_metrics(rec)
+            if i < len(chunk.episodes):
+                run.append_episodes({"step": rec["step"], **chunk.episodes[i]})
             self.records.append(rec)
 
 
@@ -199,12 +240,13 @@ class Checkpointer(Hook):
 
 @dataclasses.dataclass
 class ProgressBar(Hook):
-    """A tqdm bar of env steps, with the last chunk's env-steps/s. It moves after every chunk and,
-    given to the trainer as its `on_episode` (`Trainer.with_progress`), after every episode inside a
-    chunk too (a host callback that reads the scan step only, so the run's numbers are the same)."""
+    """A tqdm bar of env steps (tqdm's own rate is the env-steps/s). It says "compiling" until the first
+    chunk's program runs, and moves after every chunk and, given to the trainer as its `on_episode`
+    (`Trainer.with_progress`), after every episode inside a chunk too (a host callback that reads the
+    scan step only, so the run's numbers are the same)."""
 
-    trainer: Trainer
-    runs: int
+    trainer: Any
+    desc: str
     bar: Any = dataclasses.field(default=None, init=False)
 
     def before(self, step: int, states: Any) -> Any:
@@ -213,7 +255,7 @@ class ProgressBar(Hook):
 
             cfg = self.trainer.cfg
             self.bar = tqdm(total=self.trainer.total_steps * cfg.num_envs, initial=step * cfg.num_envs, unit="step",
-                            dynamic_ncols=True, desc=f"{cfg.env}/{cfg.method} x{self.runs}")
+                            dynamic_ncols=True, desc=self.desc, postfix="compiling the training step")
         return states
 
     def tick(self, step: Any) -> None:
@@ -221,11 +263,12 @@ class ProgressBar(Hook):
         once per device, so it moves the bar to `step` rather than by an amount)."""
         done = min(int(step), self.trainer.total_steps) * self.trainer.cfg.num_envs
         if self.bar is not None and done > self.bar.n:
+            if self.bar.postfix:
+                self.bar.set_postfix_str("", refresh=False)
             self.bar.update(done - self.bar.n)
 
     def after(self, chunk: Chunk) -> None:
         self.tick(chunk.step)
-        self.bar.set_postfix(sps=f"{chunk.length * self.trainer.cfg.num_envs / chunk.seconds:,.0f}")
 
     def close(self) -> None:
         if self.bar is not None:

@@ -15,6 +15,7 @@ FeedbackConfig whose fields may be traced arrays (`hasd_jax.config.hyper`).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, Callable
 
@@ -254,6 +255,21 @@ def train_reward(m: RewardModules, hp, params, opt, data: PrefData, key: jax.Arr
 
     p, o, _, epochs, acc = jax.lax.while_loop(keep_going, epoch, (params, opt, key, jnp.zeros((), jnp.int32), jnp.zeros(())))
     return p, o, acc, epochs
+
+
+def continue_key(key: jax.Array, epochs: jax.Array) -> jax.Array:
+    """The key `train_reward`'s epoch loop holds after `epochs` epochs from `key` (it splits it once per
+    epoch): a next call from it draws the permutations that one longer call would."""
+    return jax.lax.fori_loop(0, epochs, lambda _, k: jax.random.split(k)[0], key)
+
+
+def train_reward_for(m: RewardModules, hp, params, opt, data: PrefData, key: jax.Array, epochs: jax.Array):
+    """`train_reward` for at most `epochs` epochs (in place of hp.max_epochs); returns its results and the
+    key to go on from. Parts run in turn, each from the last one's params, opt and key, train as one call
+    of their total does, up to a part that ends early (fewer epochs than asked, or its accuracy above
+    stop_accuracy), where that call ends too: so a long offline fit can report progress between parts."""
+    p, o, acc, done = train_reward(m, dataclasses.replace(hp, max_epochs=epochs), params, opt, data, key)
+    return p, o, acc, done, continue_key(key, done)
 
 
 def pair_agreement(m: RewardModules, hp, params, buf: replay.Replay, key: jax.Array, teacher: Callable,

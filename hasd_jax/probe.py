@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hasd_jax import preference, reward_scale
-from hasd_jax.skills import lsd
+from hasd_jax.skills import encoder
 
 # (z (K, z_dim), alpha) -> (H, K): each ray's return for each skill under a run's `scale.mode`
 Scorer = Callable[[np.ndarray, float], np.ndarray]
@@ -71,7 +71,7 @@ def ray_returns(trainer: Any, hp: Any, reward_params: Any, phi_params: Any,
     """(R_psi (H,) under the policy's r_psi, or None without a reward model; k (phi(s_T) - phi(s_0)) (H, z_dim),
     with k = skill.dsd_scale, the weight the policy's reward gives r_DSD; `hp` is the run's config)."""
     obs = jnp.asarray(rays["obs"])
-    ends = lsd.phi_input(trainer.phi_m, jnp.stack([obs[:, 0], obs[:, -1]], 1))
+    ends = encoder.phi_input(trainer.phi_m, jnp.stack([obs[:, 0], obs[:, -1]], 1))
     phi = trainer.phi_m.net.apply(phi_params, ends)
     dphi = hp.skill.dsd_scale * np.asarray(phi[:, 1] - phi[:, 0])
     if reward_params is None:
@@ -90,7 +90,7 @@ def ray_scorer(trainer: Any, hp: Any, reward_params: Any, phi_params: Any, scale
     if mode in ("raw", "metra") or reward_params is None:
         return None
     obs = jnp.asarray(rays["obs"])
-    phi = trainer.phi_m.net.apply(phi_params, lsd.phi_input(trainer.phi_m, obs))  # (H, T+1, z_dim)
+    phi = trainer.phi_m.net.apply(phi_params, encoder.phi_input(trainer.phi_m, obs))  # (H, T+1, z_dim)
     steps_dphi = phi[:, 1:] - phi[:, :-1]
     x = preference.reward_input(trainer.cfg.feedback, obs[:, :-1], jnp.asarray(rays["action"]), obs[:, 1:])
     steps_psi = preference.policy_reward(trainer.rew_m, hp.feedback, reward_params, x)  # (H, T)

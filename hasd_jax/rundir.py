@@ -8,6 +8,7 @@
       experiment_done.json                   written by experiments/ when the group trained to its end
       <run>/config.json                      this run's config (its seed, alpha and budget)
       <run>/metrics.jsonl                    one line per chunk
+      <run>/episodes.jsonl                   one line per chunk: the return and cost of each episode end in it
       <run>/eval/rollouts.npz, metrics.json  (eval_sampled/ for sampled actions)
       <run>/plots/skills.png, curves.png, probe.png, frames.png
       <run>/tb/                              --logger tensorboard: the run's TensorBoard event files
@@ -18,12 +19,14 @@ No other module spells one of these names: they ask a `RunDir` (a group) or a `R
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as dt
 import json
 import os
 import shutil
-from typing import Any
+import threading
+from typing import Any, Iterator
 
 from hasd_jax.config import TrainConfig, config_from_dict, variant_label
 from hasd_jax.errors import ConfigError
@@ -31,6 +34,7 @@ from hasd_jax.methods import get_method
 
 CONFIG = "config.json"
 METRICS = "metrics.jsonl"
+EPISODES = "episodes.jsonl"
 EVAL, EVAL_SAMPLED = "eval", "eval_sampled"
 ROLLOUTS = "rollouts.npz"
 EVAL_METRICS = "metrics.json"
@@ -45,12 +49,31 @@ EXPERIMENT_DONE = "experiment_done.json"
 RENAMED_METRICS = {"alpha_ent": "temperature"}
 
 
+@contextlib.contextmanager
+def atomic_write(path: str) -> Iterator[str]:
+    """A temporary name beside `path` to write the file under; when the block ends it becomes `path` in
+    one rename, so a reader, or a kill mid-write, never meets half a file. The name keeps `path`'s
+    extension (np.savez appends .npz to any other; savefig and imageio choose the format by it) and is
+    the process's and thread's own, so concurrent writers of one file never share it. On an error the
+    partial file is removed and `path` is left as it was.
+
+        with atomic_write(path) as tmp, open(tmp, "w") as f: ...
+        with atomic_write(path) as tmp: np.savez(tmp, ...)
+    """
+    stem, ext = os.path.splitext(path)
+    tmp = f"{stem}.tmp{os.getpid()}-{threading.get_ident()}{ext}"
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
 def write_json(path: str, obj: Any) -> None:
-    """Write `obj` as indented JSON atomically (tmp file + rename)."""
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
+    """Write `obj` as indented JSON atomically (`atomic_write`)."""
+    with atomic_write(path) as tmp, open(tmp, "w") as f:
         json.dump(obj, f, indent=2, sort_keys=True)
-    os.replace(tmp, path)
 
 
 def run_name(cfg: TrainConfig, r: dict) -> str:
@@ -136,17 +159,36 @@ class RunPaths:
             os.fsync(f.fileno())
 
     def truncate_metrics(self, last_step: int) -> None:
-        """Drop lines logged after the checkpoint being resumed (they are recomputed identically)."""
-        if not os.path.exists(self.metrics):
-            return
-        keep = [rec for rec in read_metrics(self.metrics) if rec.get("step", 0) <= last_step]
-        tmp = self.metrics + ".tmp"
-        with open(tmp, "w") as f:
-            f.writelines(json.dumps(rec) + "\n" for rec in keep)
-        os.replace(tmp, self.metrics)
+        """Drop the metric and episode lines logged after the checkpoint being resumed (they are
+        recomputed identically)."""
+        for path in (self.metrics, self.episodes):
+            if not os.path.exists(path):
+                continue
+            keep = [rec for rec in read_metrics(path) if rec.get("step", 0) <= last_step]
+            with atomic_write(path) as tmp, open(tmp, "w") as f:
+                f.writelines(json.dumps(rec) + "\n" for rec in keep)
 
     def read_metrics(self) -> list[dict]:
         return read_metrics(self.metrics)
+
+    @property
+    def episodes(self) -> str:
+        return os.path.join(self.root, EPISODES)
+
+    def append_episodes(self, rec: dict) -> None:
+        """One chunk's episode ends (their env steps, returns and costs), as one line."""
+        with open(self.episodes, "a") as f:
+            f.write(json.dumps(rec) + "\n")
+
+    def read_episodes(self) -> dict[str, tuple[list, list]]:
+        """{"episode_return": (env steps, values), "episode_cost": (...)} over every chunk logged."""
+        out: dict[str, tuple[list, list]] = {}
+        for rec in read_metrics(self.episodes):
+            for key in ("episode_return", "episode_cost"):
+                xs, ys = out.setdefault(key, ([], []))
+                xs.extend(rec.get("env_step", []))
+                ys.extend(rec.get(key, []))
+        return out
 
 
 def read_metrics(path: str) -> list[dict]:
@@ -229,6 +271,12 @@ class RunDir:
 
     def has_checkpoints(self) -> bool:
         return os.path.isdir(self.checkpoints)
+
+    def checkpoint_steps(self) -> list[int]:
+        """The env steps of the checkpoints written, oldest first (orbax names each folder by its step)."""
+        if not self.has_checkpoints():
+            return []
+        return sorted(int(d) for d in os.listdir(self.checkpoints) if d.isdigit())
 
     def run(self, name: str) -> RunPaths:
         return RunPaths(os.path.join(self.root, name))

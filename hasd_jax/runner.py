@@ -113,7 +113,7 @@ def train_group(group: RunDir | str, cfg: TrainConfig | None = None, resume: boo
     tblog.check_logger(logger)
     writer = sharding.is_writer()
     trainer = make_trainer(cfg, teacher)
-    bar = loop.ProgressBar(trainer, len(table)) if progress and writer else None
+    bar = loop.ProgressBar(trainer, f"{cfg.env}/{cfg.method} x{len(table)}") if progress and writer else None
     if bar is not None:
         trainer = trainer.with_progress(bar.tick)
     init, chunk, inputs, shards = _programs(rd, trainer, len(table), devices, resume)

@@ -31,6 +31,7 @@ import numpy as np
 from jax.sharding import AxisType, Mesh, NamedSharding, PartitionSpec as P
 
 from hasd_jax.errors import ConfigError
+from hasd_jax.rundir import atomic_write
 from hasd_jax.train import RunInputs, Trainer
 
 AXIS = "runs"
@@ -151,29 +152,21 @@ class RunSharding:
         return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=self.leaf_sharding(s.shape)),
                             shapes)
 
-    def jitted(self, trainer: Trainer) -> tuple[Any, Any]:
-        """(init_runs, chunk) like `Trainer.jitted`, with the run axis sharded over the mesh.
+    def jit_shardings(self, trainer: Trainer, inputs: RunInputs) -> tuple[dict, dict]:
+        """The jit arguments of `Trainer.jitted` that shard the run axis over the mesh (`inputs`: the
+        group's run inputs, padded, for the state's shapes).
 
         Explicit shardings (not propagation) fix the state's layout across chunks, so donation
         reuses the buffers in place; chunk metrics come back replicated (small) so every process
         can read every run's line.
         """
-        runs = self.pad(_dummy_inputs(self.runs))
-        state_sh = self.tree_shardings(jax.eval_shape(trainer.init_runs, runs))
-        init = jax.jit(trainer.init_runs, in_shardings=(self.runs_sharding,), out_shardings=state_sh)
-        chunk = jax.jit(trainer.chunk, static_argnums=2, donate_argnums=0,
-                        in_shardings=(state_sh, self.replicated), out_shardings=(state_sh, self.replicated))
-        return init, chunk
+        state_sh = self.tree_shardings(jax.eval_shape(trainer.init_runs, inputs))
+        return ({"in_shardings": (self.runs_sharding,), "out_shardings": state_sh},
+                {"in_shardings": (state_sh, self.replicated), "out_shardings": (state_sh, self.replicated)})
 
     def record(self) -> dict:
         return {"devices": self.num_devices, "runs": self.runs, "padded_runs": self.padded,
                 "processes": jax.process_count(), "platform": jax.default_backend()}
-
-
-def _dummy_inputs(runs: int) -> RunInputs:
-    """`train.RunInputs` of `runs` runs for shapes only (the state's shapes never depend on the values)."""
-    return RunInputs(key=jax.random.split(jax.random.PRNGKey(0), runs), alpha=jnp.zeros((runs,), jnp.float32),
-                     queries=jnp.ones((runs,), jnp.int32))
 
 
 def make_run_sharding(devices: int | None, runs: int) -> RunSharding | None:
@@ -191,7 +184,8 @@ def programs(trainer: Trainer, inputs: RunInputs, shards: RunSharding | None) ->
     `shards`' mesh (the run inputs padded to it)."""
     if shards is None:
         return (*trainer.jitted(), inputs)
-    return (*shards.jitted(trainer), shards.pad(inputs))
+    padded = shards.pad(inputs)
+    return (*trainer.jitted(shards.jit_shardings(trainer, padded)), padded)
 
 
 def restore_target(init: Callable, inputs: RunInputs, shards: RunSharding | None, was_sharded: bool) -> Any:
@@ -244,10 +238,8 @@ def write_record(record: str, shards: RunSharding | None) -> None:
         if os.path.exists(record):
             os.remove(record)
     else:
-        tmp = record + ".tmp"
-        with open(tmp, "w") as f:
+        with atomic_write(record) as tmp, open(tmp, "w") as f:
             json.dump(shards.record(), f, indent=1)
-        os.replace(tmp, record)
 
 
 def barrier(name: str) -> None:

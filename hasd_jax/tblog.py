@@ -1,6 +1,7 @@
 """TensorBoard event files of a group's runs (`--logger tensorboard`): after each chunk the scalars of
-that chunk's metrics.jsonl line, and after the evaluation its figures as images; one writer per run,
-in the run's tb/ folder (`rundir.RunPaths.tensorboard`). tensorboardX writes them (no TensorFlow)."""
+that chunk's metrics.jsonl line, and after the evaluation its metrics (under eval/, per alpha for an
+alpha-input method) and its figures as images; one writer per run, in the run's tb/ folder
+(`rundir.RunPaths.tensorboard`). tensorboardX writes them (no TensorFlow)."""
 from __future__ import annotations
 
 import math
@@ -75,9 +76,24 @@ class Writers:
         self._open.clear()
 
 
-def write_figures(runs: Sequence[RunPaths], step: int) -> None:
-    """Each run's evaluation figures (`FIGURES`, where present) as images at `step` in its tb/."""
+EVAL_SCALARS = ("coverage", "coverage_norm", "alignment", "alignment_norm", "hazard_rate", "skills_in_hazard",
+                "rpsi_pair_agreement", "rpsi_return_corr", "probe_headings", "probe_hazard_share")
+
+
+def eval_scalars(metrics: dict) -> dict[str, float]:
+    """An evaluation's numbers as TensorBoard tags: eval/<key>, and eval/alpha=<a>/<key> per alpha."""
+    out = {f"eval/{k}": float(metrics[k]) for k in EVAL_SCALARS if isinstance(metrics.get(k), (int, float))}
+    for a, pm in (metrics.get("per_alpha") or {}).items():
+        out.update({f"eval/alpha={a}/{k}": float(pm[k]) for k in EVAL_SCALARS if isinstance(pm.get(k), (int, float))})
+    return {k: v for k, v in out.items() if math.isfinite(v)}
+
+
+def write_evaluation(runs: Sequence[RunPaths], results: dict[str, dict], step: int) -> None:
+    """Each run's evaluation in its tb/ at `step`: its metrics as eval/ scalars and its figures
+    (`FIGURES`, where present) as images. `results` is `evaluate.evaluate_group`'s, by run name."""
     writers = Writers(runs)
-    for i in range(len(writers.runs)):
+    for i, run in enumerate(writers.runs):
+        for tag, value in eval_scalars(results.get(run.name, {})).items():
+            writers.writer(i).add_scalar(tag, value, step)
         writers.figures(i, step)
     writers.close()

@@ -6,7 +6,8 @@ The global step is carried *outside* the vmap, so the branch predicates that dep
 turned into selects that would run the expensive branch every step.
 
 A method (`hasd_jax.methods`) is a plug-in: the trainer builds the modules its flags ask for, and the
-method composes the reward, keeps its own extra state and does its own scheduled work.
+method composes the reward, keeps its own state (`RunState.extra`) with its own updates and scheduled
+work, all through a `methods.Context`: the trainer never hands itself to a method.
 """
 from __future__ import annotations
 
@@ -22,12 +23,12 @@ from flax import struct
 
 import envs_mjx
 from envs_mjx import teachers
-from hasd_jax import preference, replay, reward_scale, tqc
+from hasd_jax import preference, replay, reward_scale, scan, tqc
 from hasd_jax import config as config_lib
 from hasd_jax.config import ConfigError, TrainConfig
-from hasd_jax.methods import Method, get_method
+from hasd_jax.methods import Context, Method, get_method
 from hasd_jax.methods.base import episode_end
-from hasd_jax.skills import diayn, lsd
+from hasd_jax.skills import encoder
 
 Teacher = Callable[[dict], jax.Array]  # per-step features -> per-step reward (envs_mjx.teachers)
 
@@ -44,18 +45,17 @@ class RunState:
     ep_cost: jax.Array  # (E,) running hazard steps
     buf: replay.Replay
     sac: tqc.SACState
-    phi: lsd.PhiState
-    reward: Any  # preference.RewardState or None
+    phi: encoder.PhiState
+    reward: Any  # preference.RewardState (reward-model methods; None otherwise)
     # (C, T) r_psi(s_t, a_t) of every stored transition under the current reward model (reward-model
     # methods; None otherwise): written for each episode as it ends and rewritten for the whole buffer
     # after each session, as PEBBLE relabels its buffer. r_psi changes only at sessions, so this
     # gives the updates the same reward as evaluating the ensemble on every sampled batch, which at
     # the paper preset costs about 30 % of the TQC updates' own work. Kept beside the buffer, not in it.
     pref: Any
-    disc: Any  # diayn.DiscState or None
     scale: Any  # reward_scale.ScaleState (reward-model methods; None otherwise): the two terms' statistics
-    extra: Any  # the method's own state (CDP: cdp.VQState) or None
-    run_alpha: jax.Array  # HaSD's fixed alpha for this run
+    extra: Any  # the method's own state (`Method.init_state`, e.g. a discriminator or a VQ-VAE) or None
+    run_alpha: jax.Array  # this run's fixed alpha (a method with an alpha axis)
     run_queries: jax.Array  # int32: this run's queries per feedback session (its budget's)
     hyper: Any  # TrainConfig of this run's per-run settings as arrays (`config.hyper`): what the step reads them from
 
@@ -72,7 +72,7 @@ class RunInputs:
     takes one row; `init_runs` vmaps over them)."""
 
     key: jax.Array  # PRNG key of the run's seed
-    alpha: jax.Array  # float32: HaSD's fixed alpha
+    alpha: jax.Array  # float32: the run's fixed alpha
     queries: jax.Array  # int32: queries per feedback session
     hyper: Any  # the run's per-run settings (`config.hyper` of its variant)
 
@@ -99,7 +99,7 @@ class Trainer:
     env: envs_mjx.SkillEnv
     method: Method
     sac_m: tqc.SACModules
-    phi_m: lsd.PhiModules
+    phi_m: encoder.PhiModules
     rew_m: Any  # preference.RewardModules, or None without a reward model
     obs_dim: int
     act_dim: int
@@ -107,10 +107,9 @@ class Trainer:
     feedback_steps: tuple[int, ...]  # scan steps at which a session runs
     update_start: int  # first scan step with gradient updates
     random_until: int  # scan steps with uniform random actions
-    uses_phi: bool  # LSD's phi is trained
-    uses_disc: bool  # DIAYN's discriminator is trained
-    gt_teacher: Teacher  # the env's ground-truth reward (SMERL's complete information, diagnostics)
-    extra_m: Any = None  # static modules of the method's extra state (CDP: its VQ-VAE and switch step)
+    uses_phi: bool  # the skill encoder phi is trained
+    gt_teacher: Teacher  # the env's ground-truth reward (a method's complete information, diagnostics)
+    ctx: Context  # what the method's hooks see of this group
     on_episode: Callable[[Any], None] | None = None  # host callback of the scan step after each episode (a progress bar)
 
     def with_progress(self, on_episode: Callable[[Any], None] | None) -> "Trainer":
@@ -160,17 +159,16 @@ class Trainer:
                                  self.act_dim, cfg.skill.z_dim, feat_shapes, cfg.num_envs)
         buf = replay.start_episodes(buf, env_state.obs, z, alpha)
         sac = tqc.init_sac(self.sac_m, hp.sac, k_sac, self.policy_obs_dim, self.act_dim)
-        phi = lsd.init_phi(self.phi_m, hp.skill, k_phi)
+        phi = encoder.init_phi(self.phi_m, hp.skill, k_phi)
         reward = (preference.init_reward(self.rew_m, hp.feedback, k_rew,
                                          preference.input_dim(cfg.feedback, self.obs_dim, self.act_dim))
                   if self.method.reward_model else None)
-        disc = diayn.init_disc(self.phi_m, hp.skill, jax.random.fold_in(k_phi, 1)) if self.uses_disc else None
-        extra = self.method.init_extra(self, hp, jax.random.fold_in(k_phi, 2))
+        extra = self.method.init_state(self.ctx, hp, k_phi)
         zeros = jnp.zeros((cfg.num_envs,))
         pref = jnp.zeros(buf.action.shape[:2], jnp.float32) if self.method.reward_model else None
         scale = reward_scale.init_state() if self.method.reward_model else None
         return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
-                        sac=sac, phi=phi, reward=reward, pref=pref, disc=disc, scale=scale, extra=extra,
+                        sac=sac, phi=phi, reward=reward, pref=pref, scale=scale, extra=extra,
                         run_alpha=jnp.asarray(run.alpha, jnp.float32), run_queries=jnp.asarray(run.queries, jnp.int32),
                         hyper=hp)
 
@@ -185,7 +183,7 @@ class Trainer:
                            batch_size=64)
 
     def relabelled(self, rs: RunState) -> RunState:
-        """`rs` with `pref` (and SMERL+PbRL's episode returns under r_psi) recomputed from its reward
+        """`rs` with `pref` (and the episode returns under r_psi, for a method that keeps them) recomputed from its reward
         model, after that model changed (a session, outside labels, an older checkpoint)."""
         if not self.method.reward_model:
             return rs
@@ -197,12 +195,12 @@ class Trainer:
     # -------------------------------------------------------------------------------------
     def reward_parts(self, rs: RunState, batch: dict) -> dict:
         """Every reward term the method combines, computed at sample time from current modules: the
-        shared modules' (r_DSD, r_psi, r_DIAYN), then the method's own."""
+        shared modules' (r_DSD, r_psi), then the method's own."""
         shape = batch["obs"].shape[:-1]
         flat = lambda x: x.reshape((-1, x.shape[-1]))  # noqa: E731
         parts = {}
         if self.uses_phi:
-            parts["dsd"] = lsd.skill_reward(self.phi_m, rs.phi.params, flat(batch["obs"]), flat(batch["next_obs"]),
+            parts["dsd"] = encoder.skill_reward(self.phi_m, rs.phi.params, flat(batch["obs"]), flat(batch["next_obs"]),
                                             flat(batch["z"])).reshape(shape)
             parts["dsd_scale"] = jnp.asarray(rs.hyper.skill.dsd_scale, jnp.float32)
         if self.method.reward_model:
@@ -211,10 +209,7 @@ class Trainer:
             sc = rs.hyper.scale
             parts.update(scale_mode=self.scale_mode, scale_state=rs.scale, scale_threshold=sc.threshold,
                          scale_momentum=sc.momentum)
-        if self.uses_disc:
-            parts["diayn"] = diayn.diayn_reward(self.phi_m, rs.disc.params, flat(batch["next_obs"]),
-                                                flat(batch["z"])).reshape(shape)
-        parts.update(self.method.reward_parts(self, rs, batch, parts))
+        parts.update(self.method.reward_parts(self.ctx, rs, batch, parts))
         return parts
 
     def _update(self, rs: RunState, key: jax.Array):
@@ -228,15 +223,12 @@ class Trainer:
             with jax.named_scope("phi_update"):
                 for i in range(cfg.skill.phi_updates):
                     j = i % cfg.sac.utd
-                    phi, pm = lsd.phi_update(self.phi_m, rs.hyper.skill, phi, batch["obs"][j], batch["next_obs"][j],
+                    phi, pm = encoder.phi_update(self.phi_m, rs.hyper.skill, phi, batch["obs"][j], batch["next_obs"][j],
                                              batch["z"][j])
             metrics.update(pm)
-        disc = rs.disc
-        if self.uses_disc:
-            with jax.named_scope("disc_update"):
-                disc, dm = diayn.disc_update(self.phi_m, rs.hyper.skill, disc, batch["next_obs"][0], batch["z"][0])
-            metrics.update(dm)
-        rs = rs.replace(phi=phi, disc=disc)
+        extra, own = self.method.learn(self.ctx, rs.replace(phi=phi), batch)
+        metrics.update(own)
+        rs = rs.replace(phi=phi, extra=extra)
         with jax.named_scope("reward"):
             parts = self.reward_parts(rs, batch)
             if self.scale_mode == "normalised":
@@ -259,11 +251,11 @@ class Trainer:
         metrics.update(sm)
         metrics["policy_reward"] = jnp.mean(r)
         metrics.update(self.method.update_metrics(rs, parts))
-        return (sac, phi, disc, rs.scale), metrics
+        return (sac, phi, extra, rs.scale), metrics
 
     def _no_update(self, rs: RunState, key: jax.Array):
         shapes = jax.eval_shape(self._update, rs, key)[1]
-        return (rs.sac, rs.phi, rs.disc, rs.scale), jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
+        return (rs.sac, rs.phi, rs.extra, rs.scale), jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
 
     def _collect(self, rs: RunState, step: jax.Array):
         """Act, step the envs and write the transition; returns the state and the step's other keys."""
@@ -309,7 +301,7 @@ class Trainer:
 
                 rows = score() if last is True else jax.lax.cond(last, score, lambda: rs.pref[slots])
                 pref = rs.pref.at[slots].set(rows)
-            # SMERL+PbRL's R_hat(tau) of the closing episodes
+            # R_hat(tau) of the closing episodes, for a method that keeps predicted returns
             pred = jnp.sum(rows, -1) if self.method.pred_returns else None
         last = jnp.asarray(last)
         buf = replay.maybe_turn_over(rs.buf, last, rs.ep_return, env_state.obs, z, alpha, pred)
@@ -328,7 +320,7 @@ class Trainer:
             return rs
         is_fb = jnp.any(step == jnp.asarray(self.feedback_steps, jnp.int32))
 
-        # The reward model and the (C, T) relabelled r_psi (with SMERL+PbRL's (C,) episode returns)
+        # The reward model and the (C, T) relabelled r_psi (with the (C,) predicted episode returns)
         # leave the cond, never the buffer itself.
         def session(r):
             r = preference.feedback_session(self.rew_m, rs.hyper.feedback, r, rs.buf, key, rs.run_queries)
@@ -347,8 +339,8 @@ class Trainer:
             mods, metrics = self._no_update(rs, key)
         else:
             mods, metrics = jax.lax.cond(updates, self._update, self._no_update, rs, key)
-        sac, phi, disc, scale = mods
-        return rs.replace(sac=sac, phi=phi, disc=disc, scale=scale), metrics
+        sac, phi, extra, scale = mods
+        return rs.replace(sac=sac, phi=phi, extra=extra, scale=scale), metrics
 
     def step(self, rs: RunState, step: jax.Array, last: bool | None = None, updates: bool | None = None):
         """One env step of one run (`step` is unbatched): act and store, then at an episode's last step
@@ -365,7 +357,7 @@ class Trainer:
             rs, ep_metrics = self._turn_over(rs, True if last else step % self.horizon == self.horizon - 1, k_ep)
             rs = self._feedback(rs, step, k_fb)
             with jax.named_scope("switch"):
-                rs = self.method.scheduled(self, rs, step, k_fb)
+                rs = self.method.scheduled(self.ctx, rs, step, k_fb)
         rs, upd_metrics = self._learn(rs, k_upd, step >= self.update_start if updates is None else updates)
         return rs, {**ep_metrics, **upd_metrics}
 
@@ -412,13 +404,7 @@ class Trainer:
             (states, _), metrics = jax.lax.scan(episode, (states, step0), None, length=length // T)
             return states, jax.tree.map(lambda x: x.reshape((length,) + x.shape[2:]), metrics)
 
-        def body(carry, _):
-            states, step = carry
-            states, metrics = jax.vmap(self.step, in_axes=(0, None))(states, step)
-            return (states, step + 1), metrics
-
-        (states, _), metrics = jax.lax.scan(body, (states, step0), None, length=length)
-        return states, metrics
+        return scan.scan_steps(self.step, states, step0, length)
 
     @property
     def total_steps(self) -> int:
@@ -465,9 +451,9 @@ class Trainer:
     def init_runs(self, runs: RunInputs) -> RunState:
         return jax.vmap(self.init)(runs)
 
-    def jitted(self):
-        """(init_runs, chunk) compiled; chunk donates the states so the buffer is updated in place."""
-        return jax.jit(self.init_runs), jax.jit(self.chunk, static_argnums=2, donate_argnums=0)
+    def jitted(self, shardings: tuple[dict, dict] | None = None):
+        """(init_runs, chunk) compiled (`scan.jit_programs`; `shardings` lay the run axis over a mesh)."""
+        return scan.jit_programs(self.init_runs, self.chunk, shardings)
 
 
 def make_trainer(cfg: TrainConfig, teacher: Teacher | None = None) -> Trainer:
@@ -480,7 +466,7 @@ def make_trainer(cfg: TrainConfig, teacher: Teacher | None = None) -> Trainer:
     obs_dim, act_dim = int(env.observation_size), int(env.action_size)
     sac_m = tqc.make_sac(cfg.sac, act_dim)
     mode = cfg.scale.mode if cfg.scale.mode in method.scale_modes else "raw"
-    phi_m = lsd.make_phi(cfg.skill, obs_dim, env.phi_mask, distance_one=reward_scale.phi_distance_is_one(mode))
+    phi_m = encoder.make_phi(cfg.skill, obs_dim, env.phi_mask, distance_one=reward_scale.phi_distance_is_one(mode))
     rew_m = None
     fb = ()
     if method.reward_model:
@@ -504,10 +490,13 @@ def make_trainer(cfg: TrainConfig, teacher: Teacher | None = None) -> Trainer:
     # At least one complete episode in the buffer; rounded up to an episode boundary so whole
     # episodes either update at every step or at none.
     update_start = -(-max(random_until, horizon) // horizon) * horizon
+    gt_teacher = teachers.get_teacher(env.room.teacher)
+    policy_obs_dim = obs_dim + method.skill_dim(cfg) + int(method.alpha_input)
+    ctx = Context(cfg=cfg, env=env, sac_m=sac_m, phi_m=phi_m, rew_m=rew_m, modules=method.make_modules(cfg, phi_m, horizon),
+                  obs_dim=obs_dim, act_dim=act_dim, policy_obs_dim=policy_obs_dim, horizon=horizon, gt_teacher=gt_teacher)
     return Trainer(cfg=cfg, env=env, method=method, sac_m=sac_m, phi_m=phi_m, rew_m=rew_m, obs_dim=obs_dim,
                    act_dim=act_dim, horizon=horizon, feedback_steps=fb, update_start=update_start,
-                   random_until=random_until, uses_phi=method.trains_phi(cfg), uses_disc=method.trains_disc(cfg),
-                   gt_teacher=teachers.get_teacher(env.room.teacher), extra_m=method.make_extra(cfg, phi_m, horizon))
+                   random_until=random_until, uses_phi=method.trains_phi(cfg), gt_teacher=gt_teacher, ctx=ctx)
 
 
 def _pack_metrics(metrics: dict) -> tuple[dict, tuple]:
@@ -563,29 +552,3 @@ def run_inputs(cfg: TrainConfig) -> RunInputs:
                      queries=jnp.asarray([cfg.session_queries(r.get("budget", cfg.feedback.budget)) for r in table],
                                          jnp.int32),
                      hyper=jax.tree.map(lambda *v: jnp.stack(v), *hypers))
-
-
-def train(cfg: TrainConfig, progress: bool = False) -> tuple[Trainer, RunState, list[dict]]:
-    """Train a whole run group in memory (no files); returns the trainer, final states, chunk metrics."""
-    trainer = make_trainer(cfg)
-    init, chunk = trainer.jitted()
-    states = init(run_inputs(cfg))
-    logs, step = [], 0
-    while step < trainer.total_steps:
-        n = trainer.next_chunk(step)
-        states, m = chunk(states, step, n)
-        step += n
-        logs.append(summarise(m, step * cfg.num_envs))
-    return trainer, states, logs
-
-
-def summarise(metrics: dict, env_steps: int) -> dict:
-    """Chunk metrics (length, runs) -> per-run means, NaN-aware (NaN = 'not this step')."""
-    out = {"step": env_steps}
-    for k, v in metrics.items():
-        v = np.asarray(v, np.float64)
-        with np.errstate(all="ignore"):
-            cnt = np.sum(~np.isnan(v), axis=0)
-            mean = np.where(cnt > 0, np.nansum(v, axis=0) / np.maximum(cnt, 1), np.nan)
-        out[k] = mean.tolist()
-    return out

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import checkpoint, evaluate, preference, replay, rundir, runner, train
+from hasd_jax import checkpoint, evaluate, loop, preference, replay, rundir, runner, train
 from hasd_jax.config import ConfigError, FeedbackConfig, make_config
 
 TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
@@ -173,7 +173,7 @@ def test_two_budget_group_gives_each_run_its_own_labels(tmp_path):
 
     # A separate run with 3 queries per session (two runs, so the vmapped shapes match) asks the same
     # first session: identical segments, labels and validity in rows 0..2.
-    _, alone, _ = train.train(_cfg(seeds=2, **{"feedback.queries": 3}))
+    _, alone, _ = loop.train(_cfg(seeds=2, **{"feedback.queries": 3}))
     first = jax.device_get(alone.reward.data)
     assert np.abs(data.seg[0, :3]).sum() > 0 and not np.array_equal(data.seg[0, :3], data.seg[1, :3])
     np.testing.assert_array_equal(data.seg[0, :3], first.seg[0, :3])
@@ -193,10 +193,10 @@ def test_two_budget_group_gives_each_run_its_own_labels(tmp_path):
 
 def test_one_budget_at_the_presets_budget_is_the_group_without_the_axis():
     """budgets = (queries x sessions,) builds the same modules and the same run: bit for bit."""
-    _, plain, logs = train.train(_cfg())
+    _, plain, logs = loop.train(_cfg())
     cfg = _cfg(budgets=(16,))
     assert cfg.group_feedback == _cfg().feedback
-    _, axis, logs_axis = train.train(cfg)
+    _, axis, logs_axis = loop.train(cfg)
     assert logs == logs_axis
     for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(axis)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -208,7 +208,7 @@ def test_a_checkpoint_from_before_the_budget_axis_restores(tmp_path):
     cfg = make_config("nav2d", "lsd", "quick", steps=800, num_envs=4, chunk=400, buffer_size=20_000,
                       **{"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "sac.learning_starts": 400})
     group = runner.create_group(cfg, str(tmp_path), "old")
-    _, states, _ = train.train(cfg)
+    _, states, _ = loop.train(cfg)
     checkpoint.save(group.checkpoints, cfg.steps, states.replace(run_queries=None))  # the old state's leaves
     _, _, _, step, restored = runner.restore_group(group)
     assert step == cfg.steps and np.asarray(restored.run_queries).tolist() == [cfg.feedback.queries]

@@ -6,8 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import tqc, train
-from hasd_jax.config import CDPConfig, ConfigError, make_config
+from hasd_jax import loop, tqc
+from hasd_jax.config import ConfigError, make_config
+from hasd_jax.methods.cdp import CDPOptions
 from hasd_jax.methods import get_method
 from hasd_jax.skills import cdp
 
@@ -53,7 +54,7 @@ def _clusters(key, n=600):
 def test_vq_fit_finds_the_preferred_clusters():
     """Three preferred clusters, one scored low: the goals sit on the preferred centres only."""
     centres, x, score = _clusters(jax.random.PRNGKey(0))
-    cfg = CDPConfig(codes=3, code_dim=4, hidden=(32, 32), fit_steps=400, fit_batch=128, beta=0.5)
+    cfg = CDPOptions(codes=3, code_dim=4, hidden=(32, 32), fit_steps=400, fit_batch=128, beta=0.5)
     m = cdp.make_vq(cfg, 2)
     s0 = cdp.init_vq(m, cfg, jax.random.PRNGKey(1))
     short = cdp.fit(m.replace(cfg=dataclasses.replace(cfg, fit_steps=1)), cfg, s0, x, score, jax.random.PRNGKey(2))
@@ -79,7 +80,7 @@ def test_cdp_reward_switches_phase():
 def test_cdp_config_checks():
     cfg = make_config("nav2d", "cdp", "quick")
     f = cfg.feedback
-    assert f.start + (f.sessions - 1) * f.frequency < cfg.cdp.switch < cfg.steps
+    assert f.start + (f.sessions - 1) * f.frequency < cfg.options.switch < cfg.steps
     assert cfg.feedback.budget == make_config("nav2d", "hasd", "quick").feedback.budget  # same labels as HaSD
     with pytest.raises(ConfigError, match="before cdp.switch"):
         make_config("nav2d", "cdp", "quick", **{"cdp.switch": 20_000})
@@ -117,7 +118,7 @@ def test_cdp_trains_through_the_switch_and_reaches_its_goals():
                          "feedback.sessions": 4, "feedback.queries": 16, "feedback.max_epochs": 10,
                          "feedback.segment": 10, "cdp.switch": 2000, "cdp.codes": 4, "cdp.fit_steps": 200,
                          "cdp.fit_samples": 4000})
-    trainer, states, logs = train.train(cfg)
+    trainer, states, logs = loop.train(cfg)
     for k in ("critic_loss", "policy_reward", "goal_reward", "vq_loss"):
         assert np.isfinite(logs[-1][k][0]), k
     assert bool(states.extra.fitted[0]) and np.all(np.isfinite(np.asarray(states.extra.goals)))

@@ -46,7 +46,7 @@ def test_a_usage_error_starts_with_one_error_line(tmp_path):
     p = subprocess.run([sys.executable, "-m", "hasd_jax", "train", "--envv", "x", "--out", str(tmp_path / "r")],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    assert p.stderr.splitlines()[0] == "error: Unrecognized options: --envv, x"  # tyro's box follows
+    assert p.stderr.splitlines() == ["error: Unrecognized options: --envv, x (see python -m hasd_jax train --help)"]
     assert not (tmp_path / "r").exists()
 
 

@@ -13,7 +13,7 @@ import jax
 import numpy as np
 
 import envs_mjx
-from hasd_jax import evaluate, runner
+from hasd_jax import evaluate, metrics, runner
 from hasd_jax.config import make_config
 
 
@@ -29,7 +29,7 @@ def random_policy_coverage(num: int) -> int:
         return jax.lax.scan(body, env.reset(k), jax.random.split(k, 75))[1]
 
     xy = jax.jit(jax.vmap(episode))(keys)
-    return evaluate.coverage_bins(np.asarray(xy), env.room)
+    return metrics.coverage_bins(np.asarray(xy), env.room)
 
 
 def test_quick_lsd_and_hasd(tmp_path):
@@ -78,6 +78,6 @@ def test_quick_lsd_and_hasd(tmp_path):
     assert lsd_lines[-1]["curve_coverage"] > 3 * random_policy_coverage(100)
     # metrics are recomputable from rollouts.npz alone
     r = evaluate.load_rollouts(os.path.join(run, "eval", "rollouts.npz"))
-    again = evaluate.metrics_from_rollouts(r, envs_mjx.make("nav2d").room)
+    again = metrics.metrics_from_rollouts(r, envs_mjx.make("nav2d").room)
     assert again["coverage"] == hasd_runs[0]["coverage"]
     np.testing.assert_allclose(again["alignment"], hasd_runs[0]["alignment"], rtol=1e-5)

@@ -165,16 +165,20 @@ def test_a_cut_group_is_resumed_not_retrained(tmp_path, capsys):
     assert not common.resumable(group, other)
 
 
-def test_the_registry_names_every_experiment(capsys):
-    """`python -m experiments NAME` reaches every experiment by name; an unknown one is one error line."""
+def test_the_registry_calls_each_experiments_own_function(capsys):
+    """`python -m experiments NAME` reaches every experiment by name, each entry its own function (named as
+    the experiment where a module holds several); an unknown name is one error line."""
     from experiments import registry, rooms
 
-    assert set(registry.EXPERIMENTS) == set(nav2d.EXPERIMENTS) | set(rooms.EXPERIMENTS) | {
-        "nav2d_downstream", "nav2d_random_start_reward", "nav2d_collapse", "report", "paper_claims"}
+    several = nav2d.NAV2D_COMMANDS + rooms.ROOM_COMMANDS
+    assert set(registry.EXPERIMENTS) == {f.__name__ for f in several} | {
+        "nav2d_downstream", "nav2d_random_start_reward", "nav2d_collapse", "nav2d_scale", "report", "paper_claims"}
+    assert len({e.run for e in registry.EXPERIMENTS.values()}) == len(registry.EXPERIMENTS)
+    assert all(registry.EXPERIMENTS[f.__name__].run is f for f in several)
     assert registry.main(["nav2d_everything"]) == 2
     assert "unknown experiment 'nav2d_everything'" in capsys.readouterr().err
     assert registry.main(["--list"]) == 0 and "nav2d_collapse" in capsys.readouterr().out
     for e in registry.EXPERIMENTS.values():  # each takes its own name and flags under the one entry
         with pytest.raises(SystemExit) as done:
-            e.main([e.name, "--help"], prog="experiments")
-        assert done.value.code == 0 and "python -m experiments" in capsys.readouterr().out
+            e.run([e.name, "--help"], "experiments")
+        assert done.value.code == 0 and f"python -m experiments {e.name}" in capsys.readouterr().out

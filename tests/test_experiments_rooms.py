@@ -9,7 +9,7 @@ import pytest
 
 from envs_mjx.rooms.room import ROBOTS
 from experiments import rooms
-from hasd_jax import evaluate
+from hasd_jax import metrics
 
 
 def _fake_train_eval(calls):
@@ -52,7 +52,7 @@ def test_hazard_room_pareto_trains_lsd_with_hasd_and_smerl_pbrl_on_point_only(mo
     for h in hv:  # each is the exact hypervolume of that robot-seed's points
         pts = [(float(r["alignment_norm"]), float(r["coverage_norm"])) for r in rows
                if r["robot"] == h["robot"] and r["seed"] == h["seed"]]
-        assert float(h["hypervolume"]) == pytest.approx(evaluate.hypervolume_2d(pts))
+        assert float(h["hypervolume"]) == pytest.approx(metrics.hypervolume_2d(pts))
     assert float(hv[0]["hypervolume"]) > float(hv[2]["hypervolume"])  # SMERL+PbRL's points extend Point's front
     assert (res / "figure.png").stat().st_size > 0 and (res / "command.txt").read_text().startswith("python -m")
 

@@ -2,6 +2,7 @@
 model from a synthetic label file, the learned teacher and the CLI's error contract."""
 from __future__ import annotations
 
+import dataclasses
 import http.client
 import json
 import os
@@ -225,7 +226,7 @@ def write_synthetic_labels(qs, path, embed: bool) -> None:
             f.write(json.dumps(row) + "\n")
 
 
-SMALL = dict(epochs=100, ensemble=3, hidden=(32, 32), lr=3e-3, batch_size=256, holdout=0.25, seed=0)
+SMALL = dict(max_epochs=100, ensemble=3, hidden=(32, 32), lr=3e-3, batch_size=256, holdout=0.25, seed=0)
 
 
 def test_reward_model_learns_synthetic_labels(tmp_path, run_dir):
@@ -334,22 +335,46 @@ def test_learned_teacher_rejects_mismatched_header(tmp_path):
         load_learned_teacher(path)
 
 
-def test_chunked_epochs_match_one_scan():
+def _tiny_fit_inputs():
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.normal(size=(20, 2, 5, 4)), jnp.float32)
+    label = jnp.asarray(rng.integers(0, 2, 20), jnp.float32)
+    return x, label
+
+
+def test_chunked_epochs_match_one_call():
     """Progress chunks must not change the result: the key and optimiser state carry across."""
     from hasd_jax.labeling.learned import init_params
     from hasd_jax.labeling.reward_model import run_epochs
 
-    rng = np.random.default_rng(0)
-    x = jnp.asarray(rng.normal(size=(20, 2, 5, 4)), jnp.float32)
-    label = jnp.asarray(rng.integers(0, 2, 20), jnp.float32)
-    s = TrainSettings(epochs=25, ensemble=2, hidden=(8,), lr=1e-2, batch_size=8)
+    x, label = _tiny_fit_inputs()
+    s = TrainSettings(max_epochs=25, ensemble=2, hidden=(8,), lr=1e-2, batch_size=8)
     p0 = init_params(2, (8,), 4, jax.random.PRNGKey(0))
     seen = []
-    pa, la = run_epochs(s, p0, jax.random.PRNGKey(1), x, label, chunk=25)
-    pb, lb = run_epochs(s, p0, jax.random.PRNGKey(1), x, label, progress=lambda e, l: seen.append(e), chunk=10)
-    assert seen == [10, 20, 25] and la.shape == lb.shape == (25,)
-    np.testing.assert_allclose(la, lb, rtol=1e-5, atol=1e-6)
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6), pa, pb)
+    a = run_epochs(s, p0, jax.random.PRNGKey(1), x, label, chunk=25)
+    b = run_epochs(s, p0, jax.random.PRNGKey(1), x, label, progress=lambda e, l: seen.append(e), chunk=10)
+    assert seen == [10, 20, 25] and a.epochs == b.epochs == 25
+    np.testing.assert_allclose(a.loss, b.loss, rtol=1e-5, atol=1e-6)
+    jax.tree.map(lambda u, v: np.testing.assert_allclose(u, v, rtol=1e-4, atol=1e-6), a.params, b.params)
+
+
+def test_offline_fit_is_the_training_loops_trainer():
+    """The offline fit is `preference.train_reward` on the labels as valid preference data, early stop included."""
+    from hasd_jax import preference
+    from hasd_jax.labeling.learned import init_params
+    from hasd_jax.labeling.reward_model import modules, pref_data, run_epochs
+
+    x, label = _tiny_fit_inputs()
+    s = TrainSettings(max_epochs=30, ensemble=2, hidden=(8,), lr=1e-2, batch_size=8)
+    p0 = init_params(2, (8,), 4, jax.random.PRNGKey(0))
+    m = modules(s)
+    params, _, acc, epochs = jax.jit(lambda p, k: preference.train_reward(
+        m, s, p, preference.reward_tx(s).init(p), pref_data(x, label), k))(p0, jax.random.PRNGKey(1))
+    fit = run_epochs(s, p0, jax.random.PRNGKey(1), x, label, chunk=7)
+    assert fit.epochs == int(epochs) == 30 and fit.accuracy == pytest.approx(float(acc), abs=1e-6)
+    jax.tree.map(lambda u, v: np.testing.assert_allclose(u, v, rtol=1e-4, atol=1e-6), fit.params, params)
+    early = run_epochs(dataclasses.replace(s, stop_accuracy=0.6), p0, jax.random.PRNGKey(1), x, label, chunk=7)
+    assert early.epochs < 30 and early.accuracy > 0.6
 
 
 def test_live_ask_human_blocks_until_answered(tmp_path):

@@ -1,6 +1,9 @@
-"""The house's layout: the import graph of hasd_jax/, envs_mjx/, experiments/ and benchmarks/ has no
-cycle, the library imports neither its experiments nor its benchmarks, the trainer imports nothing
-from the labeling app, and no module but hasd_jax/rundir.py spells a run directory's file names."""
+"""The house's layout: the import graph of hasd_jax/, envs_mjx/, experiments/ and benchmarks/ (the
+imports of `if __name__ == "__main__":` blocks included) has no cycle, no module imports a `__main__`,
+an experiment module's script block only calls its own main (experiments/__main__.py: the registry's,
+which nothing else in experiments/ imports), the library imports neither its experiments nor its
+benchmarks, the trainer imports nothing from the labeling app, and no module but hasd_jax/rundir.py
+spells a run directory's file names."""
 import ast
 import os
 
@@ -8,8 +11,10 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGES = ("hasd_jax", "envs_mjx", "experiments", "benchmarks")
+ENTRY_PACKAGES = ("experiments",)  # whose script blocks are entry points and nothing else
+REGISTRY = "experiments.registry"
 # names only a run directory has; a string holding one (alone or as a path component) spells a run-dir path
-RUN_DIR_NAMES = {"config.json", "metrics.jsonl", "checkpoints", "rollouts.npz", "sharding.json", "labeling_live",
+RUN_DIR_NAMES = {"config.json", "metrics.jsonl", "episodes.jsonl", "checkpoints", "rollouts.npz", "sharding.json", "labeling_live",
                  "experiment_done.json", "eval_sampled"}
 # folders and files inside a run, which other words share: a path only where os.path.join is given them
 RUN_DIR_PARTS = {"eval", "plots", "labeling", "metrics.json"}
@@ -35,13 +40,10 @@ def _modules() -> dict[str, str]:
 
 
 def _runtime_nodes(tree: ast.AST):
-    """Every node of a module but those under `if __name__ == "__main__":` (run only as a script, when
-    the module is __main__ and not itself) and `if TYPE_CHECKING:`."""
+    """Every node of a module but those under `if TYPE_CHECKING:` (never run). An import under
+    `if __name__ == "__main__":` counts: it runs whenever the module is a script."""
     def skip(node):
-        if not isinstance(node, ast.If):
-            return False
-        t = ast.unparse(node.test)
-        return t in ("TYPE_CHECKING", "typing.TYPE_CHECKING") or t.replace("'", '"') == '__name__ == "__main__"'
+        return isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
 
     stack = [tree]
     while stack:
@@ -106,6 +108,71 @@ def test_the_import_graph_has_no_cycle():
     graph = import_graph()
     assert {"hasd_jax.runner", "envs_mjx", "experiments.registry", "benchmarks.bench"} <= set(graph)
     assert cycles(graph) == []
+
+
+def test_no_module_imports_a_main_module():
+    graph = import_graph()
+    assert [(name, e) for name, edges in sorted(graph.items()) for e in sorted(edges)
+            if e.rpartition(".")[2] == "__main__"] == []
+
+
+def test_only_the_experiments_entry_imports_the_registry():
+    assert [name for name, edges in sorted(import_graph().items()) if REGISTRY in edges] == ["experiments.__main__"]
+
+
+def _is_main_block(node: ast.AST) -> bool:
+    return isinstance(node, ast.If) and ast.unparse(node.test).replace("'", '"') == '__name__ == "__main__"'
+
+
+def _entry_call(stmt: ast.stmt) -> ast.Call | None:
+    """The call a script block's one statement makes: `f(...)` or `sys.exit(f(...))`."""
+    call = stmt.value if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Call) else None
+    if call is not None and ast.unparse(call.func) == "sys.exit" and len(call.args) == 1:
+        call = call.args[0] if isinstance(call.args[0], ast.Call) else None
+    return call
+
+
+def entry_problems(path: str, registry_main: bool = False) -> list[str]:
+    """What is wrong with a module's `if __name__ == "__main__":` blocks (empty: nothing). Each may only
+    be `sys.exit(main(...))` (or `main(...)`) with constant arguments, `main` the module's own function,
+    or the registry's where `registry_main` (experiments/__main__.py)."""
+    tree = ast.parse(open(path).read())
+    own = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+    registry = {a.asname or a.name for n in tree.body if isinstance(n, ast.ImportFrom) and n.module == REGISTRY
+                for a in n.names} if registry_main else set()
+    bad = []
+    for block in (n for n in tree.body if _is_main_block(n)):
+        call = _entry_call(block.body[0]) if len(block.body) == 1 and not block.orelse else None
+        args = [*(call.args if call else []), *(k.value for k in (call.keywords if call else []))]
+        if call is None or ast.unparse(call.func) != "main" or not all(isinstance(x, ast.Constant) for x in args):
+            bad.append(f"line {block.lineno}: the block does more than call main")
+        elif "main" not in own | registry:
+            bad.append(f"line {block.lineno}: main is not this module's own")
+    return bad
+
+
+@pytest.mark.parametrize("pkg", ENTRY_PACKAGES)
+def test_script_blocks_only_call_their_own_main(pkg):
+    bad = []
+    for name, path in _modules().items():
+        if name.startswith(pkg):
+            bad += [f"{os.path.relpath(path, ROOT)}: {p}" for p in entry_problems(path, name == f"{pkg}.__main__")]
+    assert bad == []
+
+
+@pytest.mark.parametrize("block, problem", [
+    ("def main(argv=None, prog='x'):\n    return 0\n\nif __name__ == '__main__':\n"
+     "    sys.exit(main(prog='y'))\n", None),
+    ("from experiments.registry import main\n\nif __name__ == '__main__':\n    sys.exit(main())\n", "own"),
+    ("def main():\n    return 0\n\nif __name__ == '__main__':\n    from experiments.registry import main as m\n"
+     "    sys.exit(m())\n", "more than"),
+    ("def main(argv):\n    return 0\n\nif __name__ == '__main__':\n    sys.exit(main(sys.argv[2:]))\n", "more than"),
+])
+def test_the_entry_check_sees_a_block_that_does_more(tmp_path, block, problem):
+    path = tmp_path / "m.py"
+    path.write_text(block)
+    found = entry_problems(str(path))
+    assert (found == []) if problem is None else (len(found) == 1 and problem in found[0])
 
 
 def test_the_known_cycle_finder_finds_one():

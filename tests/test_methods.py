@@ -4,10 +4,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import train
+from hasd_jax import loop
 from hasd_jax.config import SkillConfig, make_config
 from hasd_jax.methods import get_method
-from hasd_jax.skills import diayn, lsd
+from hasd_jax.skills import diayn, encoder
 
 
 def test_compositions_known_answers():
@@ -29,7 +29,7 @@ def test_compositions_known_answers():
 
 def test_diayn_reward_is_log_ratio():
     cfg = SkillConfig(phi_hidden=(8,))
-    m = lsd.make_phi(cfg, 2, None)
+    m = encoder.make_phi(cfg, 2, None)
     s = diayn.init_disc(m, cfg, jax.random.PRNGKey(0))
     obs, z = jnp.ones((3, 2)), jnp.array([[0.0, 0.0], [1.0, 0.0], [0.0, -2.0]])
     mu = m.net.apply(s.params, obs)
@@ -51,9 +51,9 @@ def test_baselines_train_in_the_same_loop(method):
                          "feedback.max_epochs": 3, "feedback.segment": 10,
                          **({"feedback.start": 200, "cdp.switch": 1200, "cdp.fit_samples": 500,
                              "cdp.fit_steps": 20} if method == "cdp" else {})})
-    trainer, states, logs = train.train(cfg)
+    trainer, states, logs = loop.train(cfg)
     assert np.isfinite(logs[-1]["critic_loss"][0]) and np.isfinite(logs[-1]["policy_reward"][0])
-    assert (states.disc is not None) == (method == "diayn")
+    assert (states.extra is not None) == (method == "diayn")  # the discriminator is DIAYN's own state
     assert (states.extra is not None) == (method == "cdp")
     if method == "smerl_pbrl":
         done = np.asarray(states.buf.episodes[0]) - 4

@@ -39,57 +39,82 @@ def test_learning_curves_only_where_they_are_cheap():
     assert make_config("nav2d", "hasd", "quick").curve_skills == 0
 
 
+def _room(env, **options):
+    from envs_mjx import RoomOptions
+
+    from hasd_jax.config import TrainConfig
+
+    return TrainConfig(env=env, method="lsd", steps=1000, num_envs=2, chunk=1000, env_options=RoomOptions(**options))
+
+
 def test_integrator_reaches_the_trainers_env_and_is_checked():
     import mujoco
 
-    from hasd_jax.config import ConfigError, TrainConfig, validate
+    from hasd_jax.config import ConfigError, TrainConfig, make_config, validate
     from hasd_jax.train import make_trainer
 
-    cfg = TrainConfig(env="hazard_room_ant", method="lsd", steps=1000, num_envs=2, chunk=1000, integrator="euler")
+    cfg = _room("hazard_room_ant", integrator="euler")
     validate(cfg)
     assert make_trainer(cfg).env.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     with pytest.raises(ConfigError, match="unknown integrator 'verlet'"):
-        validate(TrainConfig(env="hazard_room_ant", integrator="verlet"))
-    with pytest.raises(ConfigError, match="no integrator to set"):
-        validate(TrainConfig(env="nav2d", integrator="euler"))
+        validate(_room("hazard_room_ant", integrator="verlet"))
+    with pytest.raises(ConfigError, match="unknown option group 'env'"):
+        make_config("nav2d", "lsd", "quick", **{"env.integrator": "euler"})
+    with pytest.raises(ConfigError, match="integrator is an option of the env: set it as env.integrator"):
+        make_config("hazard_room_ant", "lsd", "quick", integrator="euler")
+    with pytest.raises(ConfigError, match="nav2d has no env options"):
+        validate(TrainConfig(env="nav2d", method="lsd", env_options=_room("hazard_room_ant").env_options))
 
 
 def test_solver_caps_reach_the_trainers_env_and_default_to_mujocos():
-    from hasd_jax.config import TrainConfig, validate
+    from hasd_jax.config import TrainConfig
     from hasd_jax.train import make_trainer
 
-    cfg = TrainConfig(env="hazard_room_car", method="lsd", steps=1000, num_envs=2, chunk=1000,
-                      solver_iterations=4, ls_iterations=8)
-    validate(cfg)
+    cfg = _room("hazard_room_car", solver_iterations=4, ls_iterations=8)
     assert cfg.env_kwargs() == {"solver_iterations": 4, "ls_iterations": 8}
     opt = make_trainer(cfg).env.mj_model.opt
     assert (opt.iterations, opt.ls_iterations) == (4, 8)
-    default = make_trainer(TrainConfig(env="hazard_room_car", method="lsd", steps=1000, num_envs=2, chunk=1000))
+    default = make_trainer(_room("hazard_room_car"))
     assert (default.env.mj_model.opt.iterations, default.env.mj_model.opt.ls_iterations) == (100, 50)
-    assert TrainConfig().env_kwargs() == {}
+    assert TrainConfig(env="nav2d", method="lsd").env_kwargs() == {}
 
 
 def test_unroll_substeps_reaches_the_trainers_env_and_is_checked():
-    from hasd_jax.config import ConfigError, TrainConfig, validate
+    from hasd_jax.config import ConfigError, validate
     from hasd_jax.train import make_trainer
 
-    cfg = TrainConfig(env="hazard_room_point", method="lsd", steps=1000, num_envs=2, chunk=1000, unroll_substeps=True)
+    cfg = _room("hazard_room_point", unroll_substeps=True)
     validate(cfg)
     assert cfg.env_kwargs() == {"unroll_substeps": True}
     assert make_trainer(cfg).env.unroll_substeps
-    assert not make_trainer(TrainConfig(env="hazard_room_point", method="lsd", steps=1000, num_envs=2,
-                                        chunk=1000)).env.unroll_substeps
-    with pytest.raises(ConfigError, match="no substeps"):
-        validate(TrainConfig(env="nav2d", unroll_substeps=True))
+    assert not make_trainer(_room("hazard_room_point")).env.unroll_substeps
     with pytest.raises(ConfigError, match="must be true or false"):
-        validate(TrainConfig(env="hazard_room_point", unroll_substeps="yes"))
+        validate(_room("hazard_room_point", unroll_substeps="yes"))
 
 
 def test_room_presets_cap_the_line_search_and_zero_restores_mujocos():
-    from hasd_jax.config import ROOM_LS_ITERATIONS, make_config
+    from hasd_jax.config import make_config
+    from hasd_jax.presets import ROOM_LS_ITERATIONS
 
     for preset in ("quick", "paper", "fast"):
-        assert make_config("hazard_room_doggo", "hasd", preset).ls_iterations == ROOM_LS_ITERATIONS == 8
+        assert make_config("hazard_room_doggo", "hasd", preset).env_options.ls_iterations == ROOM_LS_ITERATIONS == 8
         assert make_config("nav2d", "hasd", preset).env_kwargs() == {}
-    cfg = make_config("push_room_point", "lsd", "paper", ls_iterations=0)
-    assert cfg.env_kwargs() == {} and cfg.solver_iterations == 0
+    cfg = make_config("push_room_point", "lsd", "paper", **{"env.ls_iterations": 0})
+    assert cfg.env_kwargs() == {} and cfg.env_options.solver_iterations == 0
+
+
+def test_an_older_config_json_reads_its_env_and_method_options():
+    """Files written before envs and methods held their own options kept them as top-level keys."""
+    from hasd_jax.config import config_from_dict, make_config
+
+    room = make_config("hazard_room_point", "smerl", "quick", **{"smerl.weight": 3.0, "env.ls_iterations": 4})
+    old = room.to_dict()
+    for k in ("options", "env_options"):
+        old.pop(k)
+    old.update(ls_iterations=4, integrator="", solver_iterations=0, unroll_substeps=False, smerl_weight=3.0,
+               smerl_epsilon=0.1, smerl_bonus="dsd")
+    assert config_from_dict(old) == room
+    cdp = make_config("nav2d", "cdp", "quick")
+    old = cdp.to_dict()
+    old["cdp"] = old.pop("options")
+    assert config_from_dict(old) == cdp

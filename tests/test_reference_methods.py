@@ -1,10 +1,12 @@
-"""Every method (and HaSD with its optional reward and SAC settings) trains to its committed reference
-metrics bit for bit at a tiny size (tests/reference/make_reference.py, METHOD_CASES)."""
+"""Every method (and HaSD with its optional reward and SAC settings, under every reward scale and with
+per-run variants) trains to its committed reference metrics bit for bit at a tiny size
+(tests/reference/make_reference.py, METHOD_CASES and SCALE_CASES)."""
 import pytest
 
 from test_reference_metrics import check_case, load_reference_module
 
-CASES = tuple(load_reference_module().METHOD_CASES)
+_REF = load_reference_module()
+CASES = tuple(_REF.METHOD_CASES) + tuple(_REF.SCALE_CASES)
 
 
 @pytest.mark.parametrize("name", CASES)

@@ -13,7 +13,7 @@ import pytest
 
 from hasd_jax import checkpoint, runner
 from hasd_jax.rundir import RunDir
-from hasd_jax.cli import parse_numbers, parse_overrides
+from hasd_jax.overrides import parse_numbers, parse_overrides
 from hasd_jax.config import ConfigError, make_config
 
 TINY = ["--set", "sac.hidden=(16,16)", "skill.phi_hidden=(16,16)", "feedback.hidden=(16,16)", "sac.batch_size=32",
@@ -183,10 +183,13 @@ BAD = [
     ({"sac.critic_lr": 0.0}, "sac.critic_lr must be positive"),
     ({"sac.temperature_lr": -1e-3}, "sac.temperature_lr must be positive or None"),
     ({"curve_skills": -5}, "curve_skills must be an integer >= 0"),
-    ({"integrator": "euler"}, "has no integrator to set"),
-    ({"env": "hazard_room_ant", "integrator": "verlet"}, "unknown integrator 'verlet'"),
-    ({"solver_iterations": 4}, "no constraint solver to set"),
-    ({"env": "hazard_room_car", "ls_iterations": -1}, "ls_iterations must be an integer >= 0"),
+    ({"env.integrator": "euler"}, "unknown option group 'env'"),
+    ({"env": "hazard_room_ant", "env.integrator": "verlet"}, "unknown integrator 'verlet'"),
+    ({"env": "hazard_room_car", "env.ls_iterations": -1}, "env.ls_iterations must be an integer >= 0"),
+    ({"env": "hazard_room_car", "ls_iterations": 4}, "ls_iterations is an option of the env: set it as env.ls_iterations"),
+    ({"method": "smerl", "smerl.bonus": "vae"}, "smerl.bonus must be 'dsd' or 'diayn'"),
+    ({"method": "cdp", "cdp.codes": 1}, "cdp.codes must be at least 2"),
+    ({"cdp.codes": 4}, "unknown option group 'cdp'"),
     ({"sac.drop_per_net": 25}, "drop_per_net"),
     ({"sac.learning_starts": -1}, "learning_starts"),
     ({"feedback.selection": "greedy"}, "unknown query selection"),
@@ -197,7 +200,7 @@ BAD = [
     ({"feedback.nope": 1}, "unknown option feedback.nope"),
     ({"gpu.count": 1}, "unknown option group"),
     ({"nope": 1}, "unknown option 'nope'"),
-    ({"unroll_substeps": True}, "unroll_substeps is an MJX room option"),
+    ({"env": "hazard_room_point", "env.unroll_substeps": "yes"}, "unroll_substeps must be true or false"),
     ({"skill.z_dim": 0}, "invalid skill settings"),
 ]
 
@@ -216,12 +219,12 @@ def test_cli_parsers_reject_garbage():
     with pytest.raises(ConfigError):
         parse_numbers("0.1,x", "alphas")
     with pytest.raises(ConfigError):
-        parse_overrides(("sac.utd",))
+        parse_overrides(("sac.utd",), "hasd", "nav2d")
     assert parse_numbers("0, 0.5,1", "alphas") == (0.0, 0.5, 1.0)
-    assert parse_overrides(("sac.hidden=(8,8)", "feedback.teacher=nav2d")) == {"sac.hidden": (8, 8),
-                                                                               "feedback.teacher": "nav2d"}
-    assert parse_overrides(("sac.compensate_delay=false", "sac.temperature_lr=none", "x.y=True")) == {
-        "sac.compensate_delay": False, "sac.temperature_lr": None, "x.y": True}
+    assert parse_overrides(("sac.hidden=(8,8)", "feedback.teacher=nav2d"), "hasd", "nav2d") == {
+        "sac.hidden": (8, 8), "feedback.teacher": "nav2d"}
+    assert parse_overrides(("sac.compensate_delay=false", "sac.temperature_lr=none", "sac.hidden=32,32"), "hasd",
+                           "nav2d") == {"sac.compensate_delay": False, "sac.temperature_lr": None, "sac.hidden": (32, 32)}
 
 
 def test_set_of_a_flagged_field_is_one_error_line(tmp_path, capsys):

@@ -4,9 +4,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import replay, reward_scale, train
+from hasd_jax import loop, replay, reward_scale
 from hasd_jax.config import ConfigError, make_config
-from hasd_jax.skills import lsd
+from hasd_jax.skills import encoder
 
 TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
         "sac.learning_starts": 600, "feedback.start": 1200, "feedback.frequency": 600, "feedback.sessions": 2,
@@ -98,9 +98,9 @@ def test_metra_keeps_phi_steps_within_one_and_unit_skills():
     np.testing.assert_allclose(np.linalg.norm(np.asarray(z), axis=-1), 1.0, rtol=1e-5)
     out = {}
     for one in (False, True):
-        m = lsd.make_phi(cfg, 2, None, distance_one=one)
-        s = lsd.init_phi(m, cfg, key)
-        update = jax.jit(lambda s: lsd.phi_update(m, cfg, s, obs, obs + step, z)[0])
+        m = encoder.make_phi(cfg, 2, None, distance_one=one)
+        s = encoder.init_phi(m, cfg, key)
+        update = jax.jit(lambda s: encoder.phi_update(m, cfg, s, obs, obs + step, z)[0])
         for _ in range(400):
             s = update(s)
         dphi = m.net.apply(s.params, obs + step) - m.net.apply(s.params, obs)
@@ -111,7 +111,7 @@ def test_metra_keeps_phi_steps_within_one_and_unit_skills():
 
 @pytest.mark.parametrize("mode", reward_scale.MODES)
 def test_every_mode_trains_a_group_and_keeps_its_statistics(mode):
-    trainer, states, logs = train.train(_cfg(**{"scale.mode": mode}))
+    trainer, states, logs = loop.train(_cfg(**{"scale.mode": mode}))
     assert trainer.scale_mode == mode
     assert np.isfinite(logs[-1]["policy_reward"]).all()
     assert int(states.scale.psi_std[0] > 0) == 1

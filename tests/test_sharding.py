@@ -82,8 +82,8 @@ def worker(tmp: str) -> dict:
     shutil.copytree(g4, gx)
     res["record"] = sharding.read_record(g4.sharding_record)
     shards = sharding.make_run_sharding(4, cfg.num_runs)
-    init, _ = shards.jitted(make_trainer(cfg))
-    step, restored = checkpoint.restore(g4.checkpoints, shards.abstract(init, shards.pad(run_inputs(cfg))))
+    init, _, padded = sharding.programs(make_trainer(cfg), run_inputs(cfg), shards)
+    step, restored = checkpoint.restore(g4.checkpoints, shards.abstract(init, padded))
     res["restored_step"] = step
     res["restored_sharded"] = all(len(x.sharding.device_set) == 4 for x in jax.tree.leaves(restored)
                                   if int(np.prod(x.shape)) > 0)

@@ -5,7 +5,8 @@ import jax
 import numpy as np
 import pytest
 
-from hasd_jax import cli, rundir, train
+from hasd_jax import cli, loop, rundir, train
+from hasd_jax.overrides import parse_sweep
 from hasd_jax.config import ConfigError, make_config, per_run_keys, sweep_variants, with_settings
 
 TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
@@ -49,9 +50,9 @@ def test_every_run_of_a_grid_is_the_run_without_one():
     the same chunk metrics and the same final state, bit for bit, for both seeds of both variants."""
     grid = _cfg(seeds=2, variants=(tuple(A.items()), tuple(B.items())))
     assert grid.num_runs == 4
-    _, states, logs = train.train(grid)
+    _, states, logs = loop.train(grid)
     for v, settings in enumerate((A, B)):
-        _, alone, alone_logs = train.train(_cfg(seeds=4, **settings))
+        _, alone, alone_logs = loop.train(_cfg(seeds=4, **settings))
         for seed in range(2):
             i = 2 * v + seed
             _same(_run(states, i), _run(alone, seed))
@@ -76,7 +77,7 @@ def test_one_program_serves_every_value():
 
 
 def test_a_sweep_is_the_product_and_names_its_runs():
-    variants = cli.parse_sweep(("sac.critic_lr=1e-3,3e-4", "feedback.query_window=0,7500"))
+    variants = parse_sweep(("sac.critic_lr=1e-3,3e-4", "feedback.query_window=0,7500"), _cfg())
     assert variants == ((("sac.critic_lr", 1e-3), ("feedback.query_window", 0)),
                         (("sac.critic_lr", 1e-3), ("feedback.query_window", 7500)),
                         (("sac.critic_lr", 3e-4), ("feedback.query_window", 0)),
@@ -120,14 +121,14 @@ def test_every_per_run_key_is_read_per_run():
 ])
 def test_bad_sweeps_are_one_config_error(items, message):
     with pytest.raises(ConfigError, match=message):
-        cli.parse_sweep(items)
+        parse_sweep(items, _cfg())
 
 
 def test_a_value_out_of_range_names_its_variant():
     with pytest.raises(ConfigError, match="variant sac.critic_lr=-0.001: sac.critic_lr must be positive"):
-        _cfg(variants=cli.parse_sweep(("sac.critic_lr=1e-3,-1e-3",)))
+        _cfg(variants=parse_sweep(("sac.critic_lr=1e-3,-1e-3",), _cfg()))
     with pytest.raises(ConfigError, match="feedback.mistake must be in"):
-        _cfg(variants=cli.parse_sweep(("feedback.mistake=0.1,1.5",)))
+        _cfg(variants=parse_sweep(("feedback.mistake=0.1,1.5",), _cfg()))
 
 
 def test_bad_sweep_on_the_command_line_writes_nothing(tmp_path, capsys):

@@ -1,5 +1,5 @@
 """--logger tensorboard: each run's tb/ holds metrics.jsonl's scalars at their steps and the evaluation's
-figures; the progress bar's per-episode callback leaves the run's numbers as they are."""
+numbers and figures; the progress bar's per-episode callback leaves the run's numbers as they are."""
 import math
 
 import jax
@@ -39,6 +39,11 @@ def test_tensorboard_logger_writes_the_metrics_lines_and_figures(tmp_path, capsy
             assert [s for s, _ in got] == [s for s, _ in want], key
             np.testing.assert_allclose([v for _, v in got], [v for _, v in want], rtol=1e-6)
         assert {"skills", "curves", "probe"} <= set(acc.Tags()["images"])
+        # the evaluation's numbers, at the run's last step, as eval/ scalars
+        ev = run.read_eval()
+        for key in ("coverage", "alignment_norm", "hazard_rate"):
+            (e,) = acc.Scalars(f"eval/{key}")
+            assert e.step == 2400 and e.value == pytest.approx(ev[key], rel=1e-6)
 
 
 def test_bad_logger_is_one_error_line(tmp_path, capsys):

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import checkpoint, preference, replay, runner, train
+from hasd_jax import checkpoint, loop, preference, replay, runner, train
 from hasd_jax.config import make_config
 
 TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
@@ -23,8 +23,8 @@ def _leaves(states):
 
 def test_two_seeds_differ_and_same_seed_repeats():
     cfg = _cfg(seeds=2)
-    _, s1, logs1 = train.train(cfg)
-    _, s2, logs2 = train.train(cfg)
+    _, s1, logs1 = loop.train(cfg)
+    _, s2, logs2 = loop.train(cfg)
     a1, a2 = _leaves(s1), _leaves(s2)
     for x, y in zip(a1, a2):
         np.testing.assert_array_equal(x, y)  # same seeds -> identical
@@ -38,21 +38,21 @@ def test_two_seeds_differ_and_same_seed_repeats():
 def test_alpha_sweep_is_one_vmapped_group():
     cfg = _cfg(alphas=(0.0, 1.0))
     assert cfg.num_runs == 2
-    trainer, states, logs = train.train(cfg)
+    trainer, states, logs = loop.train(cfg)
     np.testing.assert_allclose(np.asarray(states.run_alpha), [0.0, 1.0])
     assert len(logs[-1]["critic_loss"]) == 2
 
 
 def test_ahasd_samples_alpha_per_episode_from_the_set():
     cfg = _cfg("ahasd")
-    trainer, states, _ = train.train(cfg)
+    trainer, states, _ = loop.train(cfg)
     assert trainer.policy_obs_dim == 2 + 2 + 1
     seen = set(np.round(np.asarray(states.buf.alpha[0, : int(states.buf.episodes[0]) - 4], np.float64), 3).tolist())
     assert seen <= {1.0, 0.5, 0.2, 0.1, 0.0} and len(seen) >= 3
 
 
 def test_lsd_has_no_reward_model():
-    trainer, states, logs = train.train(_cfg("lsd"))
+    trainer, states, logs = loop.train(_cfg("lsd"))
     assert states.reward is None and "pref_reward" not in logs[-1]
 
 
@@ -90,7 +90,7 @@ def test_stored_r_psi_is_what_the_current_reward_model_says(method):
     """r_psi is stored as each step is written and relabelled for the whole buffer after each
     session, so an update reads what the current ensemble says of a sampled transition (as if it
     were evaluated at sample time), and SMERL+PbRL's episode returns are their steps' sum."""
-    trainer, states, logs = train.train(_cfg(method))
+    trainer, states, logs = loop.train(_cfg(method))
     assert int(states.reward.sessions[0]) == 2 and states.pref.shape == states.buf.action.shape[:3]
     stored, model = _r_psi_now(trainer, states)
     assert stored.shape[0] >= 20  # episodes from before the last session, relabelled, and after it
@@ -106,7 +106,7 @@ def test_a_checkpoint_without_stored_r_psi_is_relabelled(tmp_path):
     restored reward model, not left at zeros."""
     cfg = _cfg()
     group = runner.create_group(cfg, str(tmp_path), "old")
-    trainer, states, _ = train.train(cfg)
+    trainer, states, _ = loop.train(cfg)
     checkpoint.save(group.checkpoints, cfg.steps, states.replace(pref=None))
     _, _, trainer, step, restored = runner.restore_group(group)
     stored, model = _r_psi_now(trainer, restored)

@@ -197,6 +197,44 @@ def integrator_enum(name: str) -> int:
         raise ValueError(f"unknown integrator {name!r}; choose from {', '.join(INTEGRATORS)}") from None
 
 
+@dataclasses.dataclass(frozen=True)
+class RoomOptions:
+    """The physics settings a room's runs may change (a group's `env_options`); 0 and "" keep MuJoCo's
+    or the robot's own. Under vmap MJX's line search computes every one of its iterations, so its cap,
+    not its need, sets the cost (benchmarks/rooms_solver.py measures the caps)."""
+
+    integrator: str = ""  # "" = the robot's own (Safety-Gymnasium's); euler | rk4 | implicitfast
+    solver_iterations: int = 0  # MuJoCo's opt.iterations cap (0: MuJoCo's 100)
+    ls_iterations: int = 0  # opt.ls_iterations cap (0: MuJoCo's 50)
+    # unroll the physics substeps of an env step: no while loop, whose every iteration costs a GPU a
+    # host round trip; the same trajectory (tested); it compiles about `substeps` times the physics
+    unroll_substeps: bool = False
+
+    def check(self) -> None:
+        """One ValueError naming the first bad setting."""
+        if self.integrator and self.integrator.lower() not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {self.integrator!r}; choose from {', '.join(INTEGRATORS)}")
+        for name in ("solver_iterations", "ls_iterations"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise ValueError(f"{name} must be an integer >= 0 (0 = MuJoCo's default), got {v!r}")
+        if not isinstance(self.unroll_substeps, bool):
+            raise ValueError(f"unroll_substeps must be true or false, got {self.unroll_substeps!r}")
+
+    def kwargs(self) -> dict[str, Any]:
+        """The constructor arguments of the settings that differ from the defaults."""
+        out: dict[str, Any] = {}
+        if self.integrator:
+            out["integrator"] = self.integrator
+        if self.solver_iterations:
+            out["solver_iterations"] = self.solver_iterations
+        if self.ls_iterations:
+            out["ls_iterations"] = self.ls_iterations
+        if self.unroll_substeps:
+            out["unroll_substeps"] = True
+        return out
+
+
 def quat_to_mat(q: jax.Array) -> jax.Array:
     """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
     q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)

@@ -11,11 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from hasd_jax import tqc
+from hasd_jax import loop, scan, tqc
 from hasd_jax.downstream.config import DownstreamConfig, validate
 from hasd_jax.downstream.goal_env import GoalEnv, GoalState, SkillSet, make_goal_env
 from hasd_jax.errors import ConfigError
-from hasd_jax.train import summarise
 
 # Evaluation policies over the same frozen skills: the trained meta-controller; uniform random skills
 # (what the skills give without any goal); and a greedy lookahead that tries GREEDY_CANDIDATES random
@@ -126,13 +125,18 @@ class MetaTrainer:
         return ms.replace(sac=sac), {**metrics, **um}
 
     def chunk(self, states: MetaState, step0: jax.Array, length: int):
-        def body(carry, _):
-            states, step = carry
-            states, metrics = jax.vmap(self.step, in_axes=(0, None))(states, step)
-            return (states, step + 1), metrics
+        return scan.scan_steps(self.step, states, step0, length)
 
-        (states, _), metrics = jax.lax.scan(body, (states, jnp.asarray(step0, jnp.int32)), None, length=length)
-        return states, metrics
+    def init_runs(self, keys: jax.Array, sk: dict) -> MetaState:
+        return jax.vmap(self.init)(keys, sk)
+
+    @property
+    def total_steps(self) -> int:
+        return self.cfg.scan_steps
+
+    def next_chunk(self, step: int) -> int:
+        """Length of the chunk starting at `step` (`loop.run_chunks`)."""
+        return min(max(1, self.cfg.chunk // self.cfg.num_envs), self.total_steps - step)
 
     # ---------------------------------------------------------------------------------------
     def _greedy_skill(self, gs: GoalState, sk: dict, key: jax.Array) -> jax.Array:
@@ -206,30 +210,15 @@ def train_meta(skills: Sequence[SkillSet], cfg: DownstreamConfig, progress: bool
     trainer = make_meta_trainer(skills[0], cfg)
     sk = stack_skill_sets(skills)
     keys = jnp.stack([jax.random.PRNGKey(cfg.seed + j) for s in skills for j in range(s.runs)])
-    states = jax.jit(jax.vmap(trainer.init))(keys, sk)
-    chunk = jax.jit(trainer.chunk, static_argnums=2, donate_argnums=0)
-    total, size = cfg.scan_steps, max(1, cfg.chunk // cfg.num_envs)
-    logs, step = [], 0
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total * cfg.num_envs, unit="step", dynamic_ncols=True,
-                   desc=f"meta-controller x{int(keys.shape[0])}")
-    while step < total:
-        n = min(size, total - step)
-        states, m = chunk(states, step, n)
-        step += n
-        log = summarise(m, step * cfg.num_envs)
+    init, chunk = scan.jit_programs(trainer.init_runs, trainer.chunk)
+    logs = loop.Logs()
+    hooks = [logs] + ([loop.ProgressBar(trainer, f"meta-controller x{int(keys.shape[0])}")] if progress else [])
+    states, _ = loop.run_chunks(trainer, chunk, init(keys, sk), 0, hooks)
+    for log in logs.lines:
         eps = np.maximum(np.asarray(log.pop("episodes")), 1e-9)
         log["episode_success"] = (np.asarray(log.pop("goals")) / eps).tolist()
         log["episode_cost"] = (np.asarray(log.pop("cost_sum")) / eps).tolist()
-        logs.append(log)
-        if bar is not None:
-            bar.update(n * cfg.num_envs)
-    if bar is not None:
-        bar.close()
-    return trainer, states, logs
+    return trainer, states, logs.lines
 
 
 def evaluate_meta(trainer: MetaTrainer, states: MetaState, num: int, key: jax.Array, policy: str = "meta") -> dict:

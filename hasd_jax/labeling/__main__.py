@@ -46,13 +46,16 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--labels", required=True, help="labels.sqlite, .jsonl or .csv")
     t.add_argument("--queries", default=None, help="queries.npz (default: next to the labels)")
     t.add_argument("--out", required=True, help="reward model file (.npz)")
-    t.add_argument("--epochs", type=int, default=1000, help="the paper used 10000")
-    t.add_argument("--ensemble", type=int, default=3)
-    t.add_argument("--hidden", type=_hidden, default=(256, 256, 256))
-    t.add_argument("--lr", type=float, default=3e-4)
-    t.add_argument("--batch-size", type=int, default=128)
-    t.add_argument("--holdout", type=float, default=0.2)
-    t.add_argument("--seed", type=int, default=0)
+    # the fit's settings: those given replace TrainSettings' defaults (FeedbackConfig's fields)
+    t.add_argument("--epochs", type=int, help="feedback.max_epochs (the paper used 10000)")
+    t.add_argument("--stop-accuracy", type=float,
+                   help="end the fit once its train accuracy exceeds this (default 1: every epoch runs)")
+    t.add_argument("--ensemble", type=int)
+    t.add_argument("--hidden", type=_hidden)
+    t.add_argument("--lr", type=float)
+    t.add_argument("--batch-size", type=int)
+    t.add_argument("--holdout", type=float, help="share of the labels held out")
+    t.add_argument("--seed", type=int)
 
     e = sub.add_parser("export", help="write a run's labels as .jsonl (self-contained) or .csv")
     e.add_argument("--run", required=True)
@@ -102,12 +105,13 @@ def _serve(a) -> int:
 def _train(a) -> int:
     from hasd_jax.labeling.reward_model import TrainSettings, train_and_save
 
-    s = TrainSettings(epochs=a.epochs, ensemble=a.ensemble, hidden=a.hidden, lr=a.lr, batch_size=a.batch_size,
-                      holdout=a.holdout, seed=a.seed)
+    given = {"max_epochs": a.epochs, "stop_accuracy": a.stop_accuracy, "ensemble": a.ensemble, "hidden": a.hidden,
+             "lr": a.lr, "batch_size": a.batch_size, "holdout": a.holdout, "seed": a.seed}
+    s = TrainSettings(**{k: v for k, v in given.items() if v is not None})
     def progress(epoch: int, loss: float) -> None:
-        print(f"epoch {epoch}/{s.epochs}  loss {loss:.4f}", file=sys.stderr, flush=True)
+        print(f"epoch {epoch}/{s.max_epochs}  loss {loss:.4f}", file=sys.stderr, flush=True)
 
-    r = train_and_save(a.labels, a.out, s, a.queries, progress if s.epochs > 500 else None)
+    r = train_and_save(a.labels, a.out, s, a.queries, progress if s.max_epochs > 500 else None)
     print(f"reward model: {s.ensemble} members {'x'.join(map(str, s.hidden))}, {r['epochs']} epochs on "
           f"{r['n_train']} labels ({r['n_skipped']} skips dropped); train accuracy {r['train_accuracy']:.3f}, "
           f"held-out accuracy {r['heldout_accuracy']:.3f} on {r['n_heldout']}; saved {a.out}")

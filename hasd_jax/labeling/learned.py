@@ -19,6 +19,7 @@ import numpy as np
 from flax import traverse_util
 
 from hasd_jax import networks
+from hasd_jax.rundir import atomic_write
 
 FORMAT, VERSION = "hasd-reward-model", 1
 INPUT_KEYS = ("prev_pos", "pos")
@@ -50,9 +51,8 @@ def save_reward_model(path: str, params: Any, header: dict) -> None:
     flat = traverse_util.flatten_dict(jax.device_get(params), sep="/")
     arrays = {_PREFIX + k: np.asarray(v, np.float32) for k, v in flat.items()}
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = path + ".tmp.npz"
-    np.savez(tmp, __header__=np.array(json.dumps(header)), **arrays)
-    os.replace(tmp, path)
+    with atomic_write(path) as tmp:
+        np.savez(tmp, __header__=np.array(json.dumps(header)), **arrays)
 
 
 def load_reward_model(path: str) -> RewardModel:

@@ -16,7 +16,7 @@ import numpy as np
 from envs_mjx.core import RoomSpec
 from hasd_jax.errors import ConfigError
 from hasd_jax.labeling import LabelingError
-from hasd_jax.rundir import RunDir, RunPaths
+from hasd_jax.rundir import RunDir, RunPaths, atomic_write
 
 QUERIES_FILE = "queries.npz"
 SELECTIONS = ("uniform", "disagreement")
@@ -168,12 +168,11 @@ def disagreement_top(model_path: str, feats: dict[str, np.ndarray], k: int) -> n
 # ---------------------------------------------------------------------------------------------
 # Storage
 def save_query_set(path: str, qs: QuerySet) -> None:
-    """Atomic write (tmp + rename), so a crash never leaves a half query set."""
+    """Atomic write (`atomic_write`), so a crash never leaves a half query set."""
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    tmp = path + ".tmp.npz"
-    np.savez_compressed(tmp, seg_xy=qs.seg_xy, pos=qs.pos, prev_pos=qs.prev_pos, start_pos=qs.start_pos,
-                        cost=qs.cost, episode=qs.episode, start=qs.start, meta=np.array(json.dumps(qs.meta)))
-    os.replace(tmp, path)
+    with atomic_write(path) as tmp:
+        np.savez_compressed(tmp, seg_xy=qs.seg_xy, pos=qs.pos, prev_pos=qs.prev_pos, start_pos=qs.start_pos,
+                            cost=qs.cost, episode=qs.episode, start=qs.start, meta=np.array(json.dumps(qs.meta)))
 
 
 def load_query_set(path: str) -> QuerySet:

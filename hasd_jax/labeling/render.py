@@ -13,6 +13,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from envs_mjx.core import RoomSpec  # noqa: E402
 from hasd_jax.plots import draw_room  # noqa: E402
+from hasd_jax.rundir import atomic_write  # noqa: E402
 
 _LOCK = threading.Lock()  # Agg is not re-entrant across threads for shared font caches
 COLOR = {"left": "tab:blue", "right": "tab:orange"}
@@ -22,8 +23,8 @@ def render_segment(path: str, seg_xy: np.ndarray, start_pos: np.ndarray, room: R
                    size_in: float = 3.2, dpi: int = 100) -> None:
     """One PNG: the segment (circle = its start, triangle = its end), x = the episode's start.
 
-    Uses a bare Figure (no pyplot state), written to a temporary name and renamed, so concurrent
-    requests for the same image never see a half-written file.
+    Uses a bare Figure (no pyplot state), written with `atomic_write` (a temporary name of the
+    thread's own, then renamed), so concurrent requests for the same image never see a half-written file.
     """
     fig = Figure(figsize=(size_in, size_in), dpi=dpi)
     FigureCanvasAgg(fig)
@@ -38,7 +39,5 @@ def render_segment(path: str, seg_xy: np.ndarray, start_pos: np.ndarray, room: R
     ax.plot(seg_xy[-1, 0], seg_xy[-1, 1], marker=(3, 0, ang), color=c, ms=10, mec="k", mew=0.8)
     ax.plot(start_pos[0], start_pos[1], "x", color="k", ms=8, mew=2)
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    tmp = f"{path}.{threading.get_ident()}.tmp.png"
-    with _LOCK:
+    with atomic_write(path) as tmp, _LOCK:
         fig.savefig(tmp, dpi=dpi)
-    os.replace(tmp, path)

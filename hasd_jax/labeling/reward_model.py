@@ -5,7 +5,9 @@ Labels come from a labeling folder's SQLite database, or from an exported file: 
 (`{"qid": 3, "choice": "left", ...}`, optionally with the pair's paths as `left_xy`/`right_xy`,
 which makes the file self-contained) or CSV with columns qid, choice. Without embedded paths the
 segments come from the query set (`queries.npz` next to the label file, or --queries).
-The loss is hasd_jax.preference.bt_loss; the whole epoch loop is one jitted lax.scan.
+The fit is the training loop's own, `hasd_jax.preference.train_reward` (PEBBLE's Bradley-Terry
+ensemble, one permutation per member), jitted and run in parts of `chunk` epochs so that a long fit
+reports progress; its settings are FeedbackConfig's fields (`TrainSettings`).
 """
 from __future__ import annotations
 
@@ -14,26 +16,28 @@ import json
 import os
 from dataclasses import dataclass
 
+from typing import Any, Callable
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
-from hasd_jax import networks
+from hasd_jax import preference
+from hasd_jax.config import FeedbackConfig
 from hasd_jax.labeling import LabelingError
 from hasd_jax.labeling.learned import INPUT_KEYS, init_params, save_reward_model
 from hasd_jax.labeling.queries import QUERIES_FILE, load_query_set
 from hasd_jax.labeling.store import CHOICES, LABEL_OF, read_effective
-from hasd_jax.preference import bt_logits, bt_loss
 
 
 @dataclass(frozen=True)
-class TrainSettings:
-    epochs: int = 1000  # the paper trained 10,000
-    ensemble: int = 3
-    hidden: tuple[int, ...] = (256, 256, 256)
-    lr: float = 3e-4
-    batch_size: int = 128
+class TrainSettings(FeedbackConfig):
+    """The offline fit: the FeedbackConfig fields `preference.train_reward` reads (ensemble, hidden, lr,
+    batch_size, max_epochs, stop_accuracy), with offline defaults, and the held-out split. The fields of
+    the feedback sessions (queries, sessions, teacher, ...) play no part here."""
+
+    max_epochs: int = 1000  # the paper trained 10,000
+    stop_accuracy: float = 1.0  # train accuracy never exceeds 1: every epoch runs, as in the paper
     holdout: float = 0.2
     seed: int = 0
 
@@ -162,64 +166,55 @@ def split(n: int, holdout: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 # ---------------------------------------------------------------------------------------------
 # Training
-def make_train_fn(s: TrainSettings, n: int, epochs: int):
-    """A jitted (params, opt, key, x, label) -> (params, opt, key, losses) running `epochs` epochs.
-
-    Each member sees its own permutation of the data (PEBBLE); the last batch is masked.
-    """
-    net = networks.reward_ensemble(s.ensemble, s.hidden, per_member_inputs=True)
-    tx = optax.adam(s.lr)
-    bsz = min(s.batch_size, n)
-    n_batches = -(-n // bsz)
-
-    def loss_fn(p, seg, lab, mask):
-        rets = jnp.sum(net.apply(p, seg)[..., 0], -1)  # (E, B, 2)
-        ce = bt_loss(bt_logits(rets[..., 0], rets[..., 1]), lab)
-        return jnp.sum(jnp.sum(ce * mask, -1) / jnp.sum(mask))
-
-    def epoch(carry, _):
-        p, o, k, x, label = carry
-        k, kp = jax.random.split(k)
-        perm = jnp.argsort(jax.random.uniform(kp, (s.ensemble, n)), axis=-1)
-        perm = jnp.pad(perm, ((0, 0), (0, n_batches * bsz - n)))
-
-        def batch(b, inner):
-            p, o, tot = inner
-            idx = jax.lax.dynamic_slice_in_dim(perm, b * bsz, bsz, axis=1)  # (E, B)
-            mask = ((b * bsz + jnp.arange(bsz)) < n).astype(jnp.float32)
-            loss, g = jax.value_and_grad(loss_fn)(p, x[idx], label[idx], mask)
-            upd, o = tx.update(g, o, p)
-            return optax.apply_updates(p, upd), o, tot + loss
-
-        p, o, tot = jax.lax.fori_loop(0, n_batches, batch, (p, o, jnp.zeros(())))
-        return (p, o, k, x, label), tot / n_batches
-
-    @jax.jit
-    def train(params, opt, key, x, label):
-        (params, opt, key, _, _), losses = jax.lax.scan(epoch, (params, opt, key, x, label), None, length=epochs)
-        return params, opt, key, losses
-
-    return train, tx
+@dataclass(frozen=True)
+class Fit:
+    params: Any
+    epochs: int  # epochs run: max_epochs, or fewer where the train accuracy passed stop_accuracy
+    accuracy: float  # train accuracy of the last epoch, the members' mean (train_reward's)
+    loss: float  # Bradley-Terry loss on the training data after the fit (`data_loss`)
 
 
-def run_epochs(s: TrainSettings, params, key, x, label, progress=None, chunk: int = 500):
-    """All epochs as jitted scans of `chunk` epochs (one compile, plus one for a remainder), so a
-    10,000-epoch run can report progress between chunks; returns (params, per-epoch losses)."""
+def _no_teacher(feats: dict) -> jax.Array:
+    raise LabelingError("an offline fit learns from a label file; it has no teacher to ask")
+
+
+def modules(s: TrainSettings) -> preference.RewardModules:
+    """The training loop's reward modules for `s`; the labels are a person's, so there is no teacher."""
+    return preference.make_reward(s, _no_teacher)
+
+
+def pref_data(x: np.ndarray, label: np.ndarray) -> preference.PrefData:
+    """Every label as valid preference data: what `preference.train_reward` trains on."""
     n = int(label.shape[0])
-    sizes = [chunk] * (s.epochs // chunk) + ([s.epochs % chunk] if s.epochs % chunk else [])
-    fns: dict[int, object] = {}
-    opt, losses, done = None, [], 0
-    for size in sizes:
-        if size not in fns:
-            fns[size] = make_train_fn(s, n, size)
-        fn, tx = fns[size]
-        opt = tx.init(params) if opt is None else opt
-        params, opt, key, ls = fn(params, opt, key, x, label)
-        losses.append(np.asarray(ls))
-        done += size
+    return preference.PrefData(seg=jnp.asarray(x, jnp.float32), label=jnp.asarray(label, jnp.float32),
+                               valid=jnp.ones((n,), bool), count=jnp.asarray(n, jnp.int32))
+
+
+def data_loss(m: preference.RewardModules, params, data: preference.PrefData) -> jax.Array:
+    """The ensemble's Bradley-Terry loss on `data`: the mean over pairs, summed over members, which
+    train_reward descends in minibatches."""
+    rets = preference.segment_returns(m, params, data.seg, per_member=False)  # (E, N, 2)
+    return jnp.sum(jnp.mean(preference.bt_loss(rets, data.label), -1))
+
+
+def run_epochs(s: TrainSettings, params, key, x, label, progress: Callable[[int, float], None] | None = None,
+               chunk: int = 500) -> Fit:
+    """Up to s.max_epochs epochs of `preference.train_reward`, jitted once and run in parts of `chunk`
+    epochs (`train_reward_for`: the parts train as one call), so a 10,000-epoch fit can call
+    `progress(epochs done, loss)` between them."""
+    m, data = modules(s), pref_data(x, label)
+    fit = jax.jit(lambda p, o, d, k, epochs: preference.train_reward_for(m, s, p, o, d, k, epochs))
+    loss = jax.jit(lambda p, d: data_loss(m, p, d))
+    opt, done, acc = preference.reward_tx(s).init(params), 0, 0.0
+    while done < s.max_epochs:
+        part = min(chunk, s.max_epochs - done)
+        params, opt, acc, ran, key = fit(params, opt, data, key, jnp.asarray(part, jnp.int32))
+        done += int(ran)
         if progress is not None:
-            progress(done, float(losses[-1][-1]))
-    return params, np.concatenate(losses)
+            progress(done, float(loss(params, data)))
+        if int(ran) < part or float(acc) > s.stop_accuracy:
+            break
+    return Fit(params=params, epochs=done, accuracy=float(acc), loss=float(loss(params, data)))
 
 
 def accuracy(s: TrainSettings, params, x: np.ndarray, label: np.ndarray) -> float:
@@ -227,29 +222,37 @@ def accuracy(s: TrainSettings, params, x: np.ndarray, label: np.ndarray) -> floa
     hard = label != 0.5
     if not np.any(hard):
         return float("nan")
-    net = networks.reward_ensemble(s.ensemble, s.hidden)
-    rets = np.asarray(jnp.mean(jnp.sum(net.apply(params, jnp.asarray(x[hard]))[..., 0], -1), 0))  # (N, 2)
+    rets = preference.segment_returns(modules(s), params, jnp.asarray(x[hard]), per_member=False)  # (E, N, 2)
+    rets = np.asarray(jnp.mean(rets, 0))
     return float(np.mean((rets[:, 1] > rets[:, 0]) == (label[hard] > 0.5)))
 
 
+def check(s: TrainSettings) -> None:
+    """The settings an offline fit can run with, else one LabelingError line."""
+    if s.max_epochs < 1 or s.ensemble < 1 or s.batch_size < 1 or not 0 <= s.holdout < 1 or not s.lr > 0 \
+            or not 0 < s.stop_accuracy <= 1:
+        raise LabelingError("epochs, ensemble, batch size and lr must be positive, 0 <= holdout < 1 and "
+                            "0 < stop accuracy <= 1")
+
+
 def train_reward_model(data: LabelData, s: TrainSettings, progress=None) -> tuple[object, dict]:
-    """Fit on the train split; returns params and a report (accuracies, counts, final loss)."""
-    if s.epochs < 1 or s.ensemble < 1 or s.batch_size < 1 or not 0 <= s.holdout < 1:
-        raise LabelingError("epochs, ensemble and batch size must be positive and 0 <= holdout < 1")
+    """Fit on the train split; returns params and a report (accuracies, counts, epochs run, final loss)."""
+    check(s)
     tr, ho = split(len(data.label), s.holdout, s.seed)
     key = jax.random.PRNGKey(s.seed)
     k_init, k_train = jax.random.split(key)
     params = init_params(s.ensemble, s.hidden, data.x.shape[-1], k_init)
-    params, losses = run_epochs(s, params, k_train, jnp.asarray(data.x[tr]), jnp.asarray(data.label[tr]), progress)
-    if not np.all(np.isfinite(losses)):
+    fit = run_epochs(s, params, k_train, data.x[tr], data.label[tr], progress)
+    finite = all(bool(jnp.all(jnp.isfinite(v))) for v in jax.tree.leaves(fit.params))
+    if not (np.isfinite(fit.loss) and finite):
         raise LabelingError("reward model training diverged (non-finite loss); lower --lr")
     report = {
         "n_labels": int(len(data.label)), "n_train": int(len(tr)), "n_heldout": int(len(ho)),
-        "n_skipped": int(data.skipped), "epochs": s.epochs, "final_loss": float(losses[-1]),
-        "train_accuracy": accuracy(s, params, data.x[tr], data.label[tr]),
-        "heldout_accuracy": accuracy(s, params, data.x[ho], data.label[ho]) if len(ho) else float("nan"),
+        "n_skipped": int(data.skipped), "epochs": fit.epochs, "final_loss": fit.loss,
+        "train_accuracy": accuracy(s, fit.params, data.x[tr], data.label[tr]),
+        "heldout_accuracy": accuracy(s, fit.params, data.x[ho], data.label[ho]) if len(ho) else float("nan"),
     }
-    return params, report
+    return fit.params, report
 
 
 def train_and_save(labels: str, out: str, s: TrainSettings, queries: str | None = None, progress=None) -> dict:
@@ -258,7 +261,8 @@ def train_and_save(labels: str, out: str, s: TrainSettings, queries: str | None 
     params, report = train_reward_model(data, s, progress)
     header = {"ensemble": s.ensemble, "hidden": list(s.hidden), "input_keys": list(INPUT_KEYS),
               "in_dim": int(data.x.shape[-1]), "segment": int(data.x.shape[2]), "lr": s.lr,
-              "batch_size": s.batch_size, "seed": s.seed, "labels": os.path.abspath(labels),
+              "batch_size": s.batch_size, "max_epochs": s.max_epochs, "stop_accuracy": s.stop_accuracy,
+              "seed": s.seed, "labels": os.path.abspath(labels),
               **{k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in report.items()}}
     save_reward_model(out, params, header)
     return report

@@ -1,5 +1,5 @@
-"""HaSD and alpha-HaSD: r = alpha * r_psi + r_DSD, with a fixed alpha per run or alpha drawn per
-episode and fed to the policy and critics."""
+"""HaSD and alpha-HaSD: r = alpha * r_psi + r_DSD (under the run's reward scale), with a fixed alpha
+per run or alpha drawn per episode and fed to the policy and critics."""
 from __future__ import annotations
 
 from dataclasses import dataclass

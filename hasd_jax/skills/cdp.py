@@ -43,7 +43,7 @@ class VQState:
 class VQModules:
     enc: Any = struct.field(pytree_node=False)
     dec: Any = struct.field(pytree_node=False)
-    cfg: Any = struct.field(pytree_node=False)  # CDPConfig: the static settings (the run's numbers come as `hp`)
+    cfg: Any = struct.field(pytree_node=False)  # CDPOptions: the static settings (the run's numbers come as `hp`)
     in_dim: int = struct.field(pytree_node=False)
 
 

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from hasd_jax.skills.lsd import PhiModules, phi_input, phi_tx
+from hasd_jax.skills.encoder import PhiModules, phi_input, phi_tx
 
 
 @struct.dataclass

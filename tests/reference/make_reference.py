@@ -49,7 +49,7 @@ METHOD_CASES = {
     "lsd_tiny": _tiny("lsd"),
     "diayn_tiny": _tiny("diayn"),
     "smerl_tiny": _tiny("smerl"),
-    "smerl_diayn_tiny": _tiny("smerl", smerl_bonus="diayn"),
+    "smerl_diayn_tiny": _tiny("smerl", **{"smerl.bonus": "diayn"}),
     "smerl_pbrl_tiny": _tiny("smerl_pbrl"),
     "cdp_tiny": _tiny("cdp", **{"cdp.fit_samples": 2000, "cdp.fit_steps": 50}),
     "hasd_options_tiny": _tiny("hasd", alphas=(0.5,), **{
@@ -57,7 +57,14 @@ METHOD_CASES = {
         "feedback.teacher_beta": 1.0, "feedback.query_window": 600, "skill.dsd_scale": 2.0,
         "sac.compensate_delay": True, "sac.alpha_lr": 1e-3}),
 }
+# HaSD under each reward scale but raw (hasd_jax/reward_scale.py), and a group of per-run variants
+SCALE_CASES = {f"hasd_{mode}_tiny": _tiny("hasd", alphas=(0.0, 0.5), **{"scale.mode": mode})
+               for mode in ("metra", "normalised", "threshold", "gate")}
+SCALE_CASES["hasd_variants_tiny"] = _tiny("hasd", variants=(
+    (("sac.critic_lr", 1e-3), ("skill.dsd_scale", 1.0), ("feedback.query_window", 0)),
+    (("sac.critic_lr", 3e-4), ("skill.dsd_scale", 3.0), ("feedback.query_window", 600))))
 CASES.update(METHOD_CASES)
+CASES.update(SCALE_CASES)
 
 
 def case_config(case: dict):

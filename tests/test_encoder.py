@@ -4,13 +4,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from hasd_jax.config import SkillConfig
-from hasd_jax.skills import lsd
+from hasd_jax.skills import encoder
 
 
 def test_trained_phi_respects_lipschitz_constraint():
     cfg = SkillConfig(phi_hidden=(64, 64), phi_lr=1e-3, dual_lr=1e-2)
-    m = lsd.make_phi(cfg, 2, None)
-    s = lsd.init_phi(m, cfg, jax.random.PRNGKey(0))
+    m = encoder.make_phi(cfg, 2, None)
+    s = encoder.init_phi(m, cfg, jax.random.PRNGKey(0))
     rng = np.random.default_rng(0)
 
     def batch(n):
@@ -19,7 +19,7 @@ def test_trained_phi_respects_lipschitz_constraint():
         d = 0.03 * z + rng.normal(size=(n, 2)).astype(np.float32) * 0.01  # moves follow the skill
         return jnp.asarray(x), jnp.asarray(x + d), jnp.asarray(z)
 
-    step = jax.jit(lambda s, o, n, z: lsd.phi_update(m, cfg, s, o, n, z))
+    step = jax.jit(lambda s, o, n, z: encoder.phi_update(m, cfg, s, o, n, z))
     rewards = []
     for _ in range(1500):
         s, met = step(s, *batch(256))
@@ -36,8 +36,8 @@ def test_trained_phi_respects_lipschitz_constraint():
 
 def test_mask_hides_dims_from_phi():
     cfg = SkillConfig(phi_hidden=(8,))
-    m = lsd.make_phi(cfg, 4, np.array([True, True, False, False]))
-    s = lsd.init_phi(m, cfg, jax.random.PRNGKey(0))
+    m = encoder.make_phi(cfg, 4, np.array([True, True, False, False]))
+    s = encoder.init_phi(m, cfg, jax.random.PRNGKey(0))
     a = jnp.array([[0.1, 0.2, 5.0, 6.0]])
     b = jnp.array([[0.1, 0.2, -5.0, 1.0]])
-    np.testing.assert_allclose(lsd.skill_reward(m, s.params, a, b, jnp.ones((1, 2))), 0.0, atol=1e-6)
+    np.testing.assert_allclose(encoder.skill_reward(m, s.params, a, b, jnp.ones((1, 2))), 0.0, atol=1e-6)
