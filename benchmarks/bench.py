@@ -106,6 +106,7 @@ def full_step(env: str, method: str, runs: int, steps: int, preset: str = "paper
             "batch_size": cfg.sac.batch_size, "utd": cfg.sac.utd, "path": "per-step" if per_step_path else "episode",
             "env_steps_per_s_per_run": sps, "env_steps_per_s_total": sps * runs,
             "critic_updates_per_s_total": n * cfg.sac.utd * runs / dt, "compile_plus_first_s": compile_and_first,
+            "timed_s": dt,
             "state_mb_per_run": state_bytes / runs / 2**20, "peak_device_mb": mem.get("peak_bytes_in_use", 0) / 2**20,
             "device_limit_mb": mem.get("bytes_limit", 0) / 2**20, "cfg": cfg, "obs_dim": tr.policy_obs_dim,
             "act_dim": tr.act_dim}

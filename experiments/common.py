@@ -132,6 +132,29 @@ def _scalars(m: dict) -> dict:
     return {**{k: m[k] for k in keys}, **{k: m[k] for k in extra if k in m}}
 
 
+def mean_range_cells(row: dict, cols: list[tuple[str, str, str]]) -> list[str]:
+    """A summary row's table cells, one per (key, header, format) column: the mean over seeds with its
+    range in brackets (the mean alone for one seed or no spread; '' where the row lacks the key)."""
+    cells = []
+    for key, _, fmt in cols:
+        if key not in row:
+            cells.append("")
+            continue
+        mean, lo, hi = fmt.format(row[key]), fmt.format(row[f"{key}_min"]), fmt.format(row[f"{key}_max"])
+        cells.append(mean if row["seeds"] == 1 or lo == hi else f"{mean} ({lo}–{hi})")
+    return cells
+
+
+def summary_markdown(summary: list[dict], lead: list[tuple[str, Callable[[dict], str]]],
+                     cols: list[tuple[str, str, str]]) -> str:
+    """A summary as a markdown table: the `lead` columns (header, cell of a row), then `cols` as
+    `mean_range_cells` gives them."""
+    lines = ["| " + " | ".join([h for h, _ in lead] + [c[1] for c in cols]) + " |",
+             "|" + "---|" * (len(lead) + len(cols))]
+    lines += ["| " + " | ".join([cell(r) for _, cell in lead] + mean_range_cells(r, cols)) + " |" for r in summary]
+    return "\n".join(lines) + "\n"
+
+
 def write_csv(path: str, rows: list[dict]) -> None:
     os.makedirs(os.path.dirname(path), exist_ok=True)
     keys = list(dict.fromkeys(k for r in rows for k in r))

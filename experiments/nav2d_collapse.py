@@ -4,7 +4,10 @@ Each variant changes one thing of a `baseline` that collapses (PEBBLE's query po
 episodes, the temperature stepped at the actor's lr), and is one HaSD group with alpha 0 and the paper's
 0.2 over the same seeds, so every row has its own alpha = 0 control (LSD's reach under the same
 settings, its reward model trained but unused).
-Every run is evaluated with the collapse probe (`hasd_jax.probe`). Writes results/nav2d_collapse/<tag>/:
+Variants that differ only in per-run numbers (the query window, k, the teacher's settings, ...) train as
+one compiled group, their differences as the group's `variants`; a variant that changes a code path
+(the temperature schedule, r_psi's input, the query selection) is a group of its own. Every run is
+evaluated with the collapse probe (`hasd_jax.probe`). Writes results/nav2d_collapse/<tag>/:
 metrics.csv (one row per run), ablation.csv and ablation.md (per variant and alpha: the mean over seeds
 and its range), figure.png (the alpha = 0.2 skills of the first seed per variant), probes.png (their
 probes) and command.txt.
@@ -18,13 +21,14 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import replace
 from typing import Any, Callable
 
 import numpy as np
 
 from experiments import common
 from hasd_jax import plots
-from hasd_jax.config import ConfigError, TrainConfig
+from hasd_jax.config import ConfigError, TrainConfig, per_run_keys, setting, validate, variant_label, with_settings
 from hasd_jax.overrides import parse_numbers, parse_overrides
 from hasd_jax.rundir import RunDir
 
@@ -43,18 +47,23 @@ def _temperature(cfg: TrainConfig) -> dict[str, Any]:
 
 
 def baseline(scale: str) -> dict[str, Any]:
-    """The collapsing reading of the paper that every named variant changes one thing of: PEBBLE's query
-    pool as 100 Nav2D episodes (7,500 transitions), and the entropy temperature stepped once per actor
-    step at the actor's lr (at the testbed, the lr that moves it as far per env step as that does at the
-    paper preset's 2 actor steps per env step: 0.5 actor steps per env step there, so 4e-4)."""
-    return {"feedback.query_window": 7_500, "sac.compensate_delay": False,
+    """The collapsing reading of the paper that every named variant changes one thing of: the literal
+    reward (`scale.mode=raw`), PEBBLE's query pool as 100 Nav2D episodes (7,500 transitions), and the
+    entropy temperature stepped once per actor step at the actor's lr (at the testbed, the lr that moves
+    it as far per env step as that does at the paper preset's 2 actor steps per env step: 0.5 actor steps
+    per env step there, so 4e-4)."""
+    return {**RAW, "feedback.query_window": 7_500, "sac.compensate_delay": False,
             "sac.temperature_lr": 4e-4 if scale == "testbed" else None}
+
+
+# every group of this ablation reads the paper's equation literally (HaSD's default scale is another reading)
+RAW = {"scale.mode": "raw"}
 
 
 # name -> (what it changes of the baseline, its overrides given the variant's base config)
 VARIANTS: dict[str, tuple[str, Overrides]] = {
     "baseline": ("the baseline itself", lambda cfg: {}),
-    "preset": ("the preset as it is, not the baseline (its query window and temperature are the two below)",
+    "preset": ("the preset's query window and temperature, not the baseline's (the two below)",
                lambda cfg: {}),
     "window_100k": ("queries from the newest 100K transitions (BPref's 100 episodes x 1000 steps)",
                     lambda cfg: {"feedback.query_window": 100_000}),
@@ -119,11 +128,42 @@ def variant_config(scale: str, seeds: int, steps: int | None, alphas: tuple[floa
     """The HaSD group of one variant (`a+b`: both) at a scale (`extra`: overrides for every variant). Every
     variant changes the baseline, but one that starts with `preset`, which changes the preset itself."""
     preset = "quick" if scale == "testbed" else scale
-    start = {} if variant.split("+")[0] == "preset" else baseline(scale)
+    start = RAW if variant.split("+")[0] == "preset" else baseline(scale)
     base = {**(TESTBED if scale == "testbed" else {}), **start, **(extra or {})}
     cfg = common.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **base)
     changes = {k: v for part in variant.split("+") for k, v in _changes(part, cfg).items()}
     return common.scale_config(preset, "nav2d", "hasd", seeds, steps, alphas=alphas, **{**base, **changes})
+
+
+def _numbers(cfg: TrainConfig) -> dict[str, Any]:
+    """The per-run settings of `cfg` that hold a number (those a group's variants may vary)."""
+    values = {k: setting(cfg, k) for k in per_run_keys(cfg)}
+    return {k: v for k, v in values.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+
+
+def variant_groups(configs: dict[str, TrainConfig]) -> list[tuple[str, TrainConfig, dict[str, list[str]]]]:
+    """The compiled groups of the variants `configs` ({name: its group's config}): those equal but for
+    per-run numbers share one, with their differences as `variants`. Each is (tag, config, {a run's
+    variant label ('' without variants): the variant names it stands for})."""
+    buckets: dict[str, list[str]] = {}
+    for name, cfg in configs.items():
+        buckets.setdefault(repr(with_settings(cfg, {k: None for k in _numbers(cfg)})), []).append(name)
+    groups = []
+    for names in buckets.values():
+        base = configs[names[0]]
+        values = {n: _numbers(configs[n]) for n in names}
+        differ = [k for k in values[names[0]] if len({values[n][k] for n in names}) > 1]
+        if not differ:
+            groups.append((f"collapse_{names[0]}", base, {"": names}))
+            continue
+        of_name = {n: tuple((k, values[n][k]) for k in differ) for n in names}
+        cfg = replace(base, variants=tuple(dict.fromkeys(of_name.values())))
+        validate(cfg)
+        labels: dict[str, list[str]] = {}
+        for n in names:
+            labels.setdefault(variant_label(of_name[n])[1:], []).append(n)
+        groups.append((f"collapse_{names[0]}_and_{len(names) - 1}_more", cfg, labels))
+    return groups
 
 
 def summarise(rows: list[dict]) -> list[dict]:
@@ -147,30 +187,21 @@ def markdown_table(summary: list[dict]) -> str:
             ("probe_hazard_share", "through hazards", "{:.0%}"),
             ("probe_rpsi_safe_range", "R_psi safe range", "{:.2f}"), ("probe_rpsi_hazard_gap", "R_psi hazard gap", "{:.2f}"),
             ("rpsi_pair_agreement", "pair agreement", "{:.2f}")]
-    lines = ["| variant | alpha | " + " | ".join(c[1] for c in cols) + " |",
-             "|---|---|" + "---|" * len(cols)]
-    for r in summary:
-        cells = []
-        for key, _, fmt in cols:
-            if key not in r:
-                cells.append("")
-                continue
-            mean, lo, hi = (fmt.format(r[key]), fmt.format(r[f"{key}_min"]), fmt.format(r[f"{key}_max"]))
-            cells.append(mean if r["seeds"] == 1 or lo == hi else f"{mean} ({lo}–{hi})")
-        lines.append(f"| {r['variant']} | {r['alpha']:g} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    return common.summary_markdown(summary, [("variant", lambda r: r["variant"]), ("alpha", lambda r: f"{r['alpha']:g}")],
+                                   cols)
 
 
 def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | None = None,
                variants: tuple[str, ...] = tuple(VARIANTS), alphas: tuple[float, ...] = (0.0, 0.2),
                extra: dict[str, Any] | None = None, stored_evals: bool = False) -> list[dict]:
     out = os.path.join(runs, "experiments", scale)
-    rows: list[dict] = []
-    for v in variants:
-        cfg = variant_config(scale, seeds, steps, alphas, v, extra)
-        tag = f"collapse_{v}"
-        got = (common.stored_eval if stored_evals else common.train_eval)(out, tag, cfg)
-        rows += [dict(r, variant=v) for r in got]
+    configs = {v: variant_config(scale, seeds, steps, alphas, v, extra) for v in variants}
+    by_variant: dict[str, list[dict]] = {v: [] for v in variants}
+    for tag, cfg, labels in variant_groups(configs):
+        for r in (common.stored_eval if stored_evals else common.train_eval)(out, tag, cfg):
+            for v in labels[r.get("variant", "")]:
+                by_variant[v].append(dict(r, variant=v))
+    rows = [r for v in variants for r in by_variant[v]]
     common.write_csv(os.path.join(results, "metrics.csv"), rows)
     summary = summarise(rows)
     common.write_csv(os.path.join(results, "ablation.csv"), summary)

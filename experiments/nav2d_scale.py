@@ -155,18 +155,9 @@ def markdown_table(summary: list[dict]) -> str:
             ("alignment_norm", "alignment", "{:.3f}"), ("probe_headings", "probe headings", "{:.0f}"),
             ("probe_hazard_share", "through hazards", "{:.0%}"), ("rpsi_pair_agreement", "pair agreement", "{:.2f}"),
             ("min_direction_share", "min direction share", "{:.3f}")]
-    lines = ["| mode | method | alpha | env steps | " + " | ".join(c[1] for c in cols) + " |",
-             "|---|---|---|---|" + "---|" * len(cols)]
-    for r in summary:
-        cells = []
-        for key, _, fmt in cols:
-            if key not in r:
-                cells.append("")
-                continue
-            mean, lo, hi = fmt.format(r[key]), fmt.format(r[f"{key}_min"]), fmt.format(r[f"{key}_max"])
-            cells.append(mean if r["seeds"] == 1 or lo == hi else f"{mean} ({lo}–{hi})")
-        lines.append(f"| {r['mode']} | {r['method']} | {r['alpha']:g} | {r['steps'] // 1000}K | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    lead = [("mode", lambda r: r["mode"]), ("method", lambda r: r["method"]), ("alpha", lambda r: f"{r['alpha']:g}"),
+            ("env steps", lambda r: f"{r['steps'] // 1000}K")]
+    return common.summary_markdown(summary, lead, cols)
 
 
 def front_figure(path: str, summary: list[dict]) -> None:

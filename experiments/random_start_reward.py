@@ -122,10 +122,7 @@ def start_blind_ceiling(buf, key: jax.Array, segment: int, recent: int, pairs: i
 def reward_diagnostics(group: str) -> list[dict]:
     """Per run of a finished HaSD group: train accuracy of its last session, its hazard contrast and
     the start-blind agreement ceiling on its buffer."""
-    restored = runner.restore_group(group)
-    if restored is None:
-        raise SystemExit(f"{NAME}: no checkpoint in {group}")
-    _, runs, trainer, _, states = restored
+    _, runs, trainer, _, states = runner.load_trained(group)
     extra = trainer.env.observation_size - 2
     fcfg = trainer.rew_m.cfg
     out = []

@@ -155,10 +155,7 @@ def alpha_group(group: RunDir | str, alphas: Sequence[float] | None = None, pick
     alphas = tuple(float(a) for a in (GRID if alphas is None else alphas))
     if not alphas or any(a < 0 for a in alphas):
         raise ConfigError(f"alphas must be numbers >= 0, got {alphas}")
-    restored = runner.restore_group(rd, teacher)
-    if restored is None:
-        raise ConfigError(f"no checkpoint in {rd.checkpoints}")
-    _, _, trainer, _, states = restored
+    _, _, trainer, _, states = runner.load_trained(rd, teacher)
     trained = tuple(float(a) for a in cfg.alpha_set)
     outside = [a for a in alphas if alpha_range(a, trained) == "extrapolated"]
     if outside:

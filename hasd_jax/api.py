@@ -137,10 +137,7 @@ def load(path: str, teacher: Any = None) -> Group:
     parent = RunDir(os.path.dirname(os.path.normpath(str(rd))))
     if not rd.has_checkpoints() and parent.has_checkpoints():  # a run directory: its group
         rd = parent
-    restored = runner.restore_group(rd, teacher)
-    if restored is None:
-        raise ConfigError(f"no checkpoint in {rd.checkpoints} to load")
-    cfg, table, trainer, step, states = restored
+    cfg, table, trainer, step, states = runner.load_trained(rd, teacher, " to load")
     return Group(root=rd, cfg=cfg, table=[dict(r, name=r.get("name") or runner.run_name(cfg, r)) for r in table],
                  trainer=trainer, states=states, step=step)
 

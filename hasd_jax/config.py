@@ -119,7 +119,9 @@ class ScaleConfig:
     r_psi to a skill reward (`hasd_jax/reward_scale.py` says what each mode does and what it follows)."""
 
     mode: str = "raw"  # raw | metra | normalised | threshold | gate
-    threshold: float = per_run(0.7)  # tau of `threshold`: r~_psi above it costs nothing
+    # tau of `threshold`: r~_psi above it costs nothing. 0.5, not CDP's 0.7: a lower tau penalises fewer
+    # of the transitions the teacher rates the same, and leaves the skills more headings (docs/collapse.md)
+    threshold: float = per_run(0.5)
     momentum: float = per_run(0.99)  # per update, of r_DSD's running mean and square (`normalised`)
 
 
@@ -257,6 +259,14 @@ def known_keys(cfg: TrainConfig | None = None) -> tuple[str, ...]:
             if cls is not None:
                 keys += [f"{group}.{f.name}" for f in dataclasses.fields(cls)]
     return tuple(keys)
+
+
+def setting(cfg: TrainConfig, key: str) -> Any:
+    """The value of a dotted key ('sac.critic_lr', 'steps') in `cfg`."""
+    if "." not in key:
+        return getattr(cfg, key)
+    group, name = key.split(".", 1)
+    return getattr(getattr(cfg, _field_of(cfg, group)), name)
 
 
 def with_settings(cfg: TrainConfig, settings: tuple[tuple[str, Any], ...] | dict[str, Any]) -> TrainConfig:

@@ -123,10 +123,7 @@ def render_group(group: RunDir | str, skills: int = 4, frames: int = 6, alpha: f
         raise ConfigError(f"render needs a MuJoCo room (hazard_room_<robot>, push_room_<robot>), not {cfg.env}")
     renderer = offscreen_renderer(env.mj_model)  # fails before the checkpoint is read
     try:
-        restored = runner.restore_group(rd, teacher)
-        if restored is None:
-            raise ConfigError(f"no checkpoint in {rd.checkpoints}")
-        _, _, trainer, _, states = restored
+        _, _, trainer, _, states = runner.load_trained(rd, teacher)
         actors = rollouts.host_actors(states)
         paths = []
         for i, r in enumerate(table):

@@ -91,6 +91,16 @@ def restore_group(group: RunDir | str, teacher: Teacher | None = None
     return None if restored is None else (cfg, runs, trainer, *restored)
 
 
+def load_trained(group: RunDir | str, teacher: Teacher | None = None, purpose: str = ""
+                 ) -> tuple[TrainConfig, list[dict], Trainer, int, Any]:
+    """`restore_group` of a group that must have a checkpoint: a ConfigError naming its checkpoints
+    folder otherwise (`purpose` ends the message: ' to load')."""
+    restored = restore_group(group, teacher)
+    if restored is None:
+        raise ConfigError(f"no checkpoint in {RunDir.of(group).checkpoints}{purpose}")
+    return restored
+
+
 def train_group(group: RunDir | str, cfg: TrainConfig | None = None, resume: bool = False, progress: bool = True,
                 stop_after_chunks: int | None = None, devices: int | None = None, teacher: Teacher | None = None,
                 human: loop.HumanTeacher | None = None, logger: str = "jsonl") -> tuple[Trainer, Any]:

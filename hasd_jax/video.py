@@ -298,10 +298,7 @@ def render_videos(group: RunDir | str, skills: int = 4, fmt: str = "mp4", alpha:
     cfg, _ = rd.load()
     room = hasattr(envs_mjx.make(cfg.env, **cfg.env_kwargs()), "mj_model")
     fps = float(fps or FPS["room" if room else "nav2d"])
-    restored = runner.restore_group(rd, teacher)
-    if restored is None:
-        raise ConfigError(f"no checkpoint in {rd.checkpoints}")
-    _, table, trainer, _, states = restored
+    _, table, trainer, _, states = runner.load_trained(rd, teacher)
     actors = rollouts.host_actors(states)
     paths = []
     for i, r in enumerate(table):

@@ -135,3 +135,15 @@ def test_scale_mode_checks():
         make_config("nav2d", "lsd", "quick", **{"scale.mode": "normalised"})
     with pytest.raises(ConfigError, match="scale.momentum must be in"):
         _cfg(**{"scale.momentum": 1.0})
+
+
+
+@pytest.mark.parametrize("preset", ["quick", "paper", "fast"])
+def test_every_method_defaults_to_the_literal_equation(preset):
+    """`raw` in every preset and env family (docs/fidelity.md: no reading met every bar at both presets);
+    another reading is one --set away, threshold at tau 0.5."""
+    for env in ("nav2d", "hazard_room_point"):
+        for method in ("hasd", "ahasd", "lsd", "smerl_pbrl", "cdp"):
+            assert make_config(env, method, preset).scale.mode == "raw"
+        cfg = make_config(env, "ahasd", preset, **{"scale.mode": "threshold"})
+        assert (cfg.scale.mode, cfg.scale.threshold) == ("threshold", 0.5)

@@ -59,8 +59,8 @@ def test_every_run_of_a_grid_is_the_run_without_one():
             for chunk, chunk_alone in zip(logs, alone_logs):
                 assert {k: x[i] for k, x in chunk.items() if k != "step"} == \
                        {k: x[seed] for k, x in chunk_alone.items() if k != "step"}
-    # and the variants really differ
-    assert not np.array_equal(_run(states, 0)[0], _run(states, 2)[0])
+    # and the variants really differ (in their trained parameters, not their seed's keys)
+    assert not all(np.array_equal(x, y) for x, y in zip(_run(states, 0), _run(states, 2)))
 
 
 def test_one_program_serves_every_value():

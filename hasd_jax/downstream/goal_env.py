@@ -63,10 +63,7 @@ def skills_from_group(group: RunDir | str, name: str | None = None, alpha: float
                       require_complete: bool = True) -> SkillSet:
     """Restore a run group's last checkpoint (any method trained with `make train`) as a SkillSet."""
     rd = RunDir.of(group)
-    restored = runner.restore_group(rd)
-    if restored is None:
-        raise ConfigError(f"no checkpoint in {rd.checkpoints} to take skills from")
-    cfg, _, trainer, step, states = restored
+    cfg, _, trainer, step, states = runner.load_trained(rd, purpose=" to take skills from")
     if require_complete and step < cfg.steps:
         raise ConfigError(f"skills in {group} are trained to step {step} of {cfg.steps}; finish the run first")
     sk = skills_from_states(trainer, states, name, alpha)

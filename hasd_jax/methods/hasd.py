@@ -1,5 +1,8 @@
 """HaSD and alpha-HaSD: r = alpha * r_psi + r_DSD (under the run's reward scale), with a fixed alpha
-per run or alpha drawn per episode and fed to the policy and critics."""
+per run or alpha drawn per episode and fed to the policy and critics.
+
+The paper fixes neither term's units; `scale.mode` picks a reading (hasd_jax/reward_scale.py), the
+literal sum (`raw`) by default. docs/collapse.md compares the readings."""
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -28,13 +28,16 @@ RENAMED_METRICS = {"alpha_ent": "temperature"}
 HASD_QUICK = dict(env="nav2d", method="hasd", preset="quick", steps=20_000, alphas=(0.0, 0.2), seeds=1,
                   chunk=5_000, eval_skills=64, curve_skills=16, buffer_size=40_000,
                   overrides={"feedback.start": 8_000, "feedback.frequency": 4_000, "feedback.sessions": 2,
-                             "feedback.queries": 32, "feedback.max_epochs": 20})
+                             "feedback.queries": 32, "feedback.max_epochs": 20, "scale.mode": "raw",
+                             "scale.threshold": 0.7})
 # Every other method (and HaSD with the optional reward and SAC settings) at a tiny size: 2400 env
 # steps of 4 envs, updates from 600, feedback sessions at 1200 and 1800 (CDP: its own schedule).
 TINY = {"sac.hidden": (16, 16), "skill.phi_hidden": (16, 16), "feedback.hidden": (16, 16), "sac.batch_size": 32,
         "sac.learning_starts": 600, "feedback.sessions": 2, "feedback.queries": 8, "feedback.max_epochs": 3,
         "feedback.segment": 10}
 TINY_SCHEDULE = {"feedback.start": 1200, "feedback.frequency": 600}
+# the HaSD cases outside SCALE_CASES read the paper's equation literally; every case keeps CDP's tau, 0.7
+RAW = {"scale.mode": "raw", "scale.threshold": 0.7}
 
 
 def _tiny(method: str, **overrides) -> dict:
@@ -45,7 +48,7 @@ def _tiny(method: str, **overrides) -> dict:
 
 CASES = {"hasd_quick": HASD_QUICK}
 METHOD_CASES = {
-    "ahasd_tiny": _tiny("ahasd"),
+    "ahasd_tiny": _tiny("ahasd", **RAW),
     "lsd_tiny": _tiny("lsd"),
     "diayn_tiny": _tiny("diayn"),
     "smerl_tiny": _tiny("smerl"),
@@ -55,14 +58,14 @@ METHOD_CASES = {
     "hasd_options_tiny": _tiny("hasd", alphas=(0.5,), **{
         "feedback.selection": "disagreement", "feedback.reward_input": "next_state", "feedback.pessimism": 0.5,
         "feedback.teacher_beta": 1.0, "feedback.query_window": 600, "skill.dsd_scale": 2.0,
-        "sac.compensate_delay": True, "sac.alpha_lr": 1e-3}),
+        "sac.compensate_delay": True, "sac.alpha_lr": 1e-3, **RAW}),
 }
 # HaSD under each reward scale but raw (hasd_jax/reward_scale.py), and a group of per-run variants
-SCALE_CASES = {f"hasd_{mode}_tiny": _tiny("hasd", alphas=(0.0, 0.5), **{"scale.mode": mode})
+SCALE_CASES = {f"hasd_{mode}_tiny": _tiny("hasd", alphas=(0.0, 0.5), **{"scale.mode": mode, "scale.threshold": 0.7})
                for mode in ("metra", "normalised", "threshold", "gate")}
 SCALE_CASES["hasd_variants_tiny"] = _tiny("hasd", variants=(
     (("sac.critic_lr", 1e-3), ("skill.dsd_scale", 1.0), ("feedback.query_window", 0)),
-    (("sac.critic_lr", 3e-4), ("skill.dsd_scale", 3.0), ("feedback.query_window", 600))))
+    (("sac.critic_lr", 3e-4), ("skill.dsd_scale", 3.0), ("feedback.query_window", 600))), **RAW)
 CASES.update(METHOD_CASES)
 CASES.update(SCALE_CASES)
 
