@@ -275,7 +275,7 @@ class ProgressBar(Hook):
             self.bar.close()
 
 
-HumanTeacher = Callable[[Trainer, Any, int], Any]  # (trainer, states, scan step) -> states with the labels
+HumanLabels = Callable[[Trainer, Any, int], Any]  # (trainer, states, scan step) -> states with the labels
 
 
 @dataclasses.dataclass
@@ -284,7 +284,7 @@ class HumanSessions(Hook):
     `teacher` (a person's labels, `hasd_jax.labeling.live.HumanTeacher`), once per session."""
 
     trainer: Trainer
-    teacher: HumanTeacher
+    teacher: HumanLabels
 
     def before(self, step: int, states: Any) -> Any:
         steps = self.trainer.human_steps

@@ -103,7 +103,7 @@ def load_trained(group: RunDir | str, teacher: Teacher | None = None, purpose: s
 
 def train_group(group: RunDir | str, cfg: TrainConfig | None = None, resume: bool = False, progress: bool = True,
                 stop_after_chunks: int | None = None, devices: int | None = None, teacher: Teacher | None = None,
-                human: loop.HumanTeacher | None = None, logger: str = "jsonl") -> tuple[Trainer, Any]:
+                human: loop.HumanLabels | None = None, logger: str = "jsonl") -> tuple[Trainer, Any]:
     """Train (or continue) every run of a group directory, chunk by chunk; returns the trainer and
     the final states.
 
