@@ -53,8 +53,8 @@ def test_baselines_train_in_the_same_loop(method):
                              "cdp.fit_steps": 20} if method == "cdp" else {})})
     trainer, states, logs = loop.train(cfg)
     assert np.isfinite(logs[-1]["critic_loss"][0]) and np.isfinite(logs[-1]["policy_reward"][0])
-    assert (states.extra is not None) == (method == "diayn")  # the discriminator is DIAYN's own state
-    assert (states.extra is not None) == (method == "cdp")
+    # a method's own state: DIAYN's discriminator, CDP's phase and codebook; none for the others
+    assert (states.extra is not None) == (method in ("diayn", "cdp"))
     if method == "smerl_pbrl":
         done = np.asarray(states.buf.episodes[0]) - 4
         pred = np.asarray(states.buf.pred_return[0, :done])
