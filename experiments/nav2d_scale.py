@@ -59,7 +59,7 @@ def mode_config(scale: str, env: str, method: str, seeds: int, steps: int | None
 def direction_spread(group: RunDir | str) -> dict[str, float]:
     """{run name: min_direction_share} of a random-start group's skills at each run's own alpha, with
     the downstream task's skill box and starts (`nav2d_downstream`'s key)."""
-    cfg, table, trainer, _, states = runner.restore_group(group)
+    cfg, table, trainer, _, states = runner.load_trained(group, purpose=" to take skills from")
     dcfg = ds.make_downstream_config("quick")
     key = jax.random.PRNGKey(10_000 + dcfg.seed)
     out = {}
