@@ -123,8 +123,8 @@ def worker(tmp: str) -> dict:
     # padding: 3 runs on 4 devices -> a copy of the last run fills the 4th slot
     cfg3 = make_config("nav2d", "hasd", "quick", **{**CFG, "seeds": 3, "alphas": (0.5,)})
     shards3 = sharding.make_run_sharding(4, cfg3.num_runs)
-    init3, _ = shards3.jitted(make_trainer(cfg3))
-    p = init3(shards3.pad(run_inputs(cfg3)))
+    init3, _, padded3 = sharding.programs(make_trainer(cfg3), run_inputs(cfg3), shards3)
+    p = init3(padded3)
     kernel = np.asarray(jax.tree.leaves(p.sac.actor)[1])
     res["padded"] = shards3.padded
     res["pad_copies_last_run"] = bool(np.array_equal(kernel[3], kernel[2]) and not np.array_equal(kernel[2], kernel[1]))
