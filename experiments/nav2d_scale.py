@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from typing import Any
 
@@ -28,8 +29,8 @@ from experiments import common
 from experiments.nav2d_collapse import TESTBED, TESTBED_SCALES, TESTBED_SEEDS, TESTBED_SEEDS_HELP
 from hasd_jax import downstream as ds
 from hasd_jax import plots, reward_scale, runner
-from hasd_jax.config import ConfigError, TrainConfig, sweep_variants
-from hasd_jax.overrides import parse_numbers, parse_overrides
+from hasd_jax.config import ConfigError, TrainConfig
+from hasd_jax.overrides import parse_numbers, parse_overrides, parse_sweep
 from hasd_jax.rundir import RunDir, write_json
 
 NAME = "nav2d_scale"
@@ -75,17 +76,28 @@ def direction_spread(group: RunDir | str) -> dict[str, float]:
 
 
 def _label(mode: str, row: dict) -> str:
-    """A row's mode as the table names it: the mode, and its threshold where the group sweeps it."""
+    """A row's mode as the table names it: the mode, and the settings its group sweeps (the threshold
+    mode's tau as `tau=`): 'threshold tau=0.5', 'raw skill.dsd_scale=5'."""
     variant = row.get("variant", "")
-    return f"{mode} tau={variant.split('=', 1)[1]}" if variant.startswith("scale.threshold=") else mode
+    if not variant:
+        return mode
+    parts = [p.replace("scale.threshold=", "tau=") for p in re.split(r"_(?=[A-Za-z]\w*\.\w+=)", variant) if p]
+    return " ".join([mode, *parts])
 
 
 def _rows(get, out: str, tag: str, cfg: TrainConfig, mode: str, alphas=None) -> list[dict]:
     return [dict(r, mode=_label(mode, r)) for r in get(out, tag, cfg, alphas)]
 
 
-def _mode_variants(mode: str, thresholds: tuple[float, ...]) -> dict[str, Any]:
-    return {"variants": sweep_variants({"scale.threshold": thresholds})} if mode == "threshold" and thresholds else {}
+def _mode_variants(mode: str, thresholds: tuple[float, ...], sweep: tuple[str, ...], cfg: TrainConfig
+                   ) -> dict[str, Any]:
+    """The per-run variants of a mode's groups: the threshold mode's taus and `--sweep`'s grid (an item
+    'raw:skill.dsd_scale=1,5' sweeps the raw mode's groups only)."""
+    mine = tuple(item.partition(":")[2] if ":" in item else item for item in sweep
+                 if ":" not in item or item.partition(":")[0] == mode)
+    items = ((f"scale.threshold={','.join(f'{t:g}' for t in thresholds)}",) if mode == "threshold" and thresholds
+             else ()) + mine
+    return {"variants": parse_sweep(items, cfg)} if items else {}
 
 
 def _spread_rows(get, out: str, tag: str, cfg: TrainConfig, stored: bool, mode: str) -> dict[tuple, float]:
@@ -195,9 +207,11 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
                modes: tuple[str, ...] = reward_scale.MODES, alphas: tuple[float, ...] = ALPHAS,
                direction_alphas: tuple[float, ...] = DIRECTION_ALPHAS, ahasd: bool = True,
                extra: dict[str, Any] | None = None, stored_evals: bool = False,
-               thresholds: tuple[float, ...] = THRESHOLDS, lsd: bool = True) -> list[dict]:
+               thresholds: tuple[float, ...] = THRESHOLDS, lsd: bool = True,
+               sweep: tuple[str, ...] = ()) -> list[dict]:
     """Train (or read) every group and write the tables; `lsd` False leaves out LSD's reference groups
-    (several processes then share one GPU, one per mode, and a last --stored-evals run makes the table)."""
+    (several processes then share one GPU, one per mode, and a last --stored-evals run makes the table);
+    `sweep` ('skill.dsd_scale=1,5', ...) makes per-run variants of every mode's groups, LSD's excepted."""
     out = os.path.join(runs, "experiments", scale)
     get = common.stored_eval if stored_evals else common.train_eval
     rows = _rows(get, out, "scale_lsd", mode_config(scale, "nav2d", "lsd", seeds, steps, None, extra), "lsd") if lsd else []
@@ -207,7 +221,7 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
         spread.update({("lsd",) + k: v for k, v in
                        _spread_rows(get, out, "scale_lsd_rs", lsd_rs, stored_evals, "lsd").items()})
     for mode in modes:
-        var = _mode_variants(mode, thresholds)
+        var = _mode_variants(mode, thresholds, sweep, mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra))
         cfg = mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra, alphas=alphas, **var)
         rows += _rows(get, out, f"scale_{mode}_hasd", cfg, mode)
         if ahasd:
@@ -258,10 +272,13 @@ def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
         p.error(str(e))
     if not alphas:
         p.error("--alphas must not be empty")
+    unknown = [i for i in a.sweep if ":" in i and i.partition(":")[0] not in modes]
+    if unknown:
+        p.error(f"--sweep {unknown[0]!r} names a mode that --modes does not train ({','.join(modes)})")
     seeds, results = common.prepare_results(p, a, prog, argv, default_seeds=TESTBED_SEEDS)
     try:
         experiment(a.scale, seeds, results, a.runs, a.steps, modes, alphas, directions, not a.no_ahasd, extra,
-                   a.stored_evals, thresholds, not a.no_lsd)
+                   a.stored_evals, thresholds, not a.no_lsd, tuple(a.sweep))
     except ConfigError as e:
         return common.error(e)
     print(f"wrote {results}")
@@ -279,6 +296,9 @@ def _parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--thresholds", default=",".join(f"{t:g}" for t in THRESHOLDS),
                    help="the threshold mode's taus, per-run variants of one group ('' for the preset's)")
     p.add_argument("--set", nargs="*", default=[], help="overrides for every group: skill.dsd_scale=2 ...")
+    p.add_argument("--sweep", nargs="*", default=[],
+                   help="per-run variants of the modes' groups (not LSD's), one compiled group per mode: "
+                        "skill.dsd_scale=1,5 (every mode) or raw:skill.dsd_scale=1,5 (the raw mode's only)")
     common.add_stored_evals(p, "read stored evaluations, never train")
     return p
 
