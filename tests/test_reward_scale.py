@@ -147,3 +147,30 @@ def test_every_method_defaults_to_the_literal_equation(preset):
             assert make_config(env, method, preset).scale.mode == "raw"
         cfg = make_config(env, "ahasd", preset, **{"scale.mode": "threshold"})
         assert (cfg.scale.mode, cfg.scale.threshold) == ("threshold", 0.5)
+
+
+def test_nav2d_scale_sweeps_one_modes_groups(tmp_path):
+    """`nav2d_scale --sweep raw:skill.dsd_scale=1,5`: the raw mode's group trains both weights as per-run
+    variants beside LSD's reference; each is a row of the table and of the fidelity checks, and the
+    heavier skill reward reaches further (smoke scale: 240 bins against 38, measured)."""
+    import csv
+
+    from experiments import nav2d_scale
+
+    res = tmp_path / "res"
+    argv = ["nav2d_scale", "--scale", "smoke", "--seeds", "1", "--modes", "raw", "--alphas", "0.2", "--no-ahasd",
+            "--direction-alphas=", "--sweep", "raw:skill.dsd_scale=1,5", "--results", str(res),
+            "--runs", str(tmp_path / "runs")]
+    assert nav2d_scale.main(argv) == 0
+    table = {(r["mode"], r["method"]): r for r in csv.DictReader(open(res / "table.csv"))}
+    assert set(table) == {("lsd", "lsd"), ("raw skill.dsd_scale=1", "hasd"), ("raw skill.dsd_scale=5", "hasd")}
+    assert float(table[("lsd", "lsd")]["coverage_vs_lsd"]) == 1.0
+    cov = {k[0]: float(r["coverage"]) for k, r in table.items()}
+    assert cov["raw skill.dsd_scale=5"] > cov["raw skill.dsd_scale=1"]
+    assert [r["mode"] for r in csv.DictReader(open(res / "checks.csv"))] == ["raw skill.dsd_scale=1",
+                                                                             "raw skill.dsd_scale=5"]
+    # a mode-prefixed sweep of a mode the command does not train is one error, before anything is written
+    with pytest.raises(SystemExit) as bad:
+        nav2d_scale.main(argv[:-4] + ["--sweep", "gate:skill.dsd_scale=1", "--results", str(tmp_path / "bad"),
+                                      "--runs", str(tmp_path / "runs")])
+    assert bad.value.code == 2 and not (tmp_path / "bad").exists()
