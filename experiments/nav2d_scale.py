@@ -89,14 +89,17 @@ def _rows(get, out: str, tag: str, cfg: TrainConfig, mode: str, alphas=None) -> 
     return [dict(r, mode=_label(mode, r)) for r in get(out, tag, cfg, alphas)]
 
 
+def _mode_sweep(mode: str, sweep: tuple[str, ...]) -> tuple[str, ...]:
+    """`--sweep`'s items for one mode: those without a prefix and those with its own ('raw:...')."""
+    return tuple(item.partition(":")[2] if ":" in item else item for item in sweep
+                 if ":" not in item or item.partition(":")[0] == mode)
+
+
 def _mode_variants(mode: str, thresholds: tuple[float, ...], sweep: tuple[str, ...], cfg: TrainConfig
                    ) -> dict[str, Any]:
-    """The per-run variants of a mode's groups: the threshold mode's taus and `--sweep`'s grid (an item
-    'raw:skill.dsd_scale=1,5' sweeps the raw mode's groups only)."""
-    mine = tuple(item.partition(":")[2] if ":" in item else item for item in sweep
-                 if ":" not in item or item.partition(":")[0] == mode)
+    """The per-run variants of a mode's groups: the threshold mode's taus and its `--sweep` items."""
     items = ((f"scale.threshold={','.join(f'{t:g}' for t in thresholds)}",) if mode == "threshold" and thresholds
-             else ()) + mine
+             else ()) + _mode_sweep(mode, sweep)
     return {"variants": parse_sweep(items, cfg)} if items else {}
 
 
@@ -222,15 +225,16 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
                        _spread_rows(get, out, "scale_lsd_rs", lsd_rs, stored_evals, "lsd").items()})
     for mode in modes:
         var = _mode_variants(mode, thresholds, sweep, mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra))
+        swept = "".join(f"_{item}" for item in _mode_sweep(mode, sweep))  # a group of its own per sweep
         cfg = mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra, alphas=alphas, **var)
-        rows += _rows(get, out, f"scale_{mode}_hasd", cfg, mode)
+        rows += _rows(get, out, f"scale_{mode}_hasd{swept}", cfg, mode)
         if ahasd:
             cfg = mode_config(scale, "nav2d", "ahasd", seeds, steps, mode, extra, **var)
-            rows += _rows(get, out, f"scale_{mode}_ahasd", cfg, mode, alphas)
+            rows += _rows(get, out, f"scale_{mode}_ahasd{swept}", cfg, mode, alphas)
         if direction_alphas:
             cfg = mode_config(scale, RANDOM_START_ENV, "hasd", seeds, steps, mode, extra, alphas=direction_alphas, **var)
             spread.update({("hasd",) + k: v for k, v in
-                           _spread_rows(get, out, f"scale_{mode}_hasd_rs", cfg, stored_evals, mode).items()})
+                           _spread_rows(get, out, f"scale_{mode}_hasd_rs{swept}", cfg, stored_evals, mode).items()})
     ref = [r for r in rows if r["method"] == "lsd"]
     lsd_cov = float(np.mean([r["coverage"] for r in ref])) if ref else float("nan")
     lsd_haz = float(np.mean([r["hazard_rate"] for r in ref])) if ref else float("nan")

@@ -165,6 +165,9 @@ def test_nav2d_scale_sweeps_one_modes_groups(tmp_path):
     table = {(r["mode"], r["method"]): r for r in csv.DictReader(open(res / "table.csv"))}
     assert set(table) == {("lsd", "lsd"), ("raw skill.dsd_scale=1", "hasd"), ("raw skill.dsd_scale=5", "hasd")}
     assert float(table[("lsd", "lsd")]["coverage_vs_lsd"]) == 1.0
+    # a swept mode trains a group of its own name: the same command without the sweep keeps its group
+    assert {r["tag"] for r in csv.DictReader(open(res / "metrics.csv"))} == {"scale_lsd",
+                                                                             "scale_raw_hasd_skill.dsd_scale=1,5"}
     cov = {k[0]: float(r["coverage"]) for k, r in table.items()}
     assert cov["raw skill.dsd_scale=5"] > cov["raw skill.dsd_scale=1"]
     assert [r["mode"] for r in csv.DictReader(open(res / "checks.csv"))] == ["raw skill.dsd_scale=1",
