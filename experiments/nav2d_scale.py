@@ -29,8 +29,8 @@ from experiments import common
 from experiments.nav2d_collapse import TESTBED, TESTBED_SCALES, TESTBED_SEEDS, TESTBED_SEEDS_HELP
 from hasd_jax import downstream as ds
 from hasd_jax import plots, reward_scale, runner
-from hasd_jax.config import ConfigError, TrainConfig
-from hasd_jax.overrides import parse_numbers, parse_overrides, parse_sweep
+from hasd_jax.config import ConfigError, TrainConfig, sweep_variants
+from hasd_jax.overrides import parse_numbers, parse_overrides, parse_sweep_grid
 from hasd_jax.rundir import RunDir, write_json
 
 NAME = "nav2d_scale"
@@ -95,12 +95,12 @@ def _mode_sweep(mode: str, sweep: tuple[str, ...]) -> tuple[str, ...]:
                  if ":" not in item or item.partition(":")[0] == mode)
 
 
-def _mode_variants(mode: str, thresholds: tuple[float, ...], sweep: tuple[str, ...], cfg: TrainConfig
+def _mode_variants(mode: str, thresholds: tuple[float, ...], items: tuple[str, ...], cfg: TrainConfig
                    ) -> dict[str, Any]:
     """The per-run variants of a mode's groups: the threshold mode's taus and its `--sweep` items."""
-    items = ((f"scale.threshold={','.join(f'{t:g}' for t in thresholds)}",) if mode == "threshold" and thresholds
-             else ()) + _mode_sweep(mode, sweep)
-    return {"variants": parse_sweep(items, cfg)} if items else {}
+    taus = {"scale.threshold": thresholds} if mode == "threshold" and thresholds else {}
+    grid = parse_sweep_grid(items, cfg, taus)
+    return {"variants": sweep_variants(grid, cfg)} if grid else {}
 
 
 def _spread_rows(get, out: str, tag: str, cfg: TrainConfig, stored: bool, mode: str) -> dict[tuple, float]:
@@ -224,8 +224,9 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
         spread.update({("lsd",) + k: v for k, v in
                        _spread_rows(get, out, "scale_lsd_rs", lsd_rs, stored_evals, "lsd").items()})
     for mode in modes:
-        var = _mode_variants(mode, thresholds, sweep, mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra))
-        swept = "".join(f"_{item}" for item in _mode_sweep(mode, sweep))  # a group of its own per sweep
+        items = _mode_sweep(mode, sweep)
+        var = _mode_variants(mode, thresholds, items, mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra))
+        swept = "".join(f"_{item}" for item in items)  # a group of its own per sweep
         cfg = mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra, alphas=alphas, **var)
         rows += _rows(get, out, f"scale_{mode}_hasd{swept}", cfg, mode)
         if ahasd:

@@ -96,7 +96,14 @@ def parse_overrides(items: tuple[str, ...] | list[str], method: str, env: str) -
 
 def parse_sweep(items: tuple[str, ...] | list[str], cfg: config.TrainConfig) -> tuple:
     """`key=v1,v2` items as the product of their values (`config.sweep_variants`); () for none."""
-    grid: dict[str, tuple] = {}
+    grid = parse_sweep_grid(items, cfg)
+    return config.sweep_variants(grid, cfg) if grid else ()
+
+
+def parse_sweep_grid(items: tuple[str, ...] | list[str], cfg: config.TrainConfig,
+                     grid: dict[str, tuple] | None = None) -> dict[str, tuple]:
+    """`key=v1,v2` items as {key: values in the field's type}, added to `grid` (a key given twice is an error)."""
+    grid = dict(grid or {})
     for item in items:
         key, eq, text = item.partition("=")
         if not eq or not key:
@@ -109,4 +116,4 @@ def parse_sweep(items: tuple[str, ...] | list[str], cfg: config.TrainConfig) -> 
         if "" in values:
             raise ConfigError(f"sweep {key}={text!r} has an empty item")
         grid[key] = tuple(config.parse_sweep_value(key, v, cfg) for v in values)
-    return config.sweep_variants(grid, cfg) if grid else ()
+    return grid
