@@ -37,6 +37,12 @@ NAME = "nav2d_scale"
 ALPHAS = (0.0, 0.1, 0.2, 0.5, 1.0)
 DIRECTION_ALPHAS = (0.0, 0.2)
 THRESHOLDS = (0.5, 0.6, 0.7)  # tau of the threshold mode: one group, the taus as per-run variants
+# the kinds of group a process trains: LSD's fixed and random-start references, and per mode HaSD's
+# alphas, alpha-HaSD's front and HaSD's random-start skills ('threshold:ahasd' for one mode's only);
+# several processes can share one GPU, each training some, and a last --stored-evals run with all of
+# them writes the whole table
+GROUPS = ("lsd", "lsd_rs", "hasd", "ahasd", "hasd_rs")
+MODE_GROUPS = GROUPS[2:]
 PAPER_ALPHA = 0.2
 RANDOM_START_ENV = "nav2d_random_start"
 # the fidelity checks' bars: HaSD at alpha 0.2 against LSD, its probe, alpha-HaSD's monotone front
@@ -211,15 +217,24 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
                direction_alphas: tuple[float, ...] = DIRECTION_ALPHAS, ahasd: bool = True,
                extra: dict[str, Any] | None = None, stored_evals: bool = False,
                thresholds: tuple[float, ...] = THRESHOLDS, lsd: bool = True,
-               sweep: tuple[str, ...] = ()) -> list[dict]:
-    """Train (or read) every group and write the tables; `lsd` False leaves out LSD's reference groups
-    (several processes then share one GPU, one per mode, and a last --stored-evals run makes the table);
-    `sweep` ('skill.dsd_scale=1,5', ...) makes per-run variants of every mode's groups, LSD's excepted."""
+               sweep: tuple[str, ...] = (), groups: tuple[str, ...] = GROUPS,
+               front_alphas: tuple[float, ...] | None = None) -> list[dict]:
+    """Train (or read) the `groups` kinds (GROUPS) and write the tables from them; `lsd` False leaves
+    out LSD's reference groups and `ahasd` False alpha-HaSD's front; `sweep` ('skill.dsd_scale=1,5', ...)
+    makes per-run variants of every mode's groups, LSD's excepted; alpha-HaSD's front is evaluated at
+    `front_alphas` (default `alphas`)."""
+    groups = tuple(g for g in groups if (lsd or not g.startswith("lsd")) and (ahasd or not g.endswith("ahasd"))
+                   and (direction_alphas or not g.endswith("_rs")))
+
+    def wanted(kind: str, mode: str | None = None) -> bool:
+        return kind in groups or f"{mode}:{kind}" in groups
+
     out = os.path.join(runs, "experiments", scale)
     get = common.stored_eval if stored_evals else common.train_eval
-    rows = _rows(get, out, "scale_lsd", mode_config(scale, "nav2d", "lsd", seeds, steps, None, extra), "lsd") if lsd else []
+    rows = _rows(get, out, "scale_lsd", mode_config(scale, "nav2d", "lsd", seeds, steps, None, extra),
+                 "lsd") if wanted("lsd") else []
     spread: dict[tuple, float] = {}
-    if direction_alphas and lsd:
+    if wanted("lsd_rs"):
         lsd_rs = mode_config(scale, RANDOM_START_ENV, "lsd", seeds, steps, None, extra)
         spread.update({("lsd",) + k: v for k, v in
                        _spread_rows(get, out, "scale_lsd_rs", lsd_rs, stored_evals, "lsd").items()})
@@ -227,12 +242,13 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
         items = _mode_sweep(mode, sweep)
         var = _mode_variants(mode, thresholds, items, mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra))
         swept = "".join(f"_{item}" for item in items)  # a group of its own per sweep
-        cfg = mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra, alphas=alphas, **var)
-        rows += _rows(get, out, f"scale_{mode}_hasd{swept}", cfg, mode)
-        if ahasd:
+        if wanted("hasd", mode):
+            cfg = mode_config(scale, "nav2d", "hasd", seeds, steps, mode, extra, alphas=alphas, **var)
+            rows += _rows(get, out, f"scale_{mode}_hasd{swept}", cfg, mode)
+        if wanted("ahasd", mode):
             cfg = mode_config(scale, "nav2d", "ahasd", seeds, steps, mode, extra, **var)
-            rows += _rows(get, out, f"scale_{mode}_ahasd{swept}", cfg, mode, alphas)
-        if direction_alphas:
+            rows += _rows(get, out, f"scale_{mode}_ahasd{swept}", cfg, mode, front_alphas or alphas)
+        if wanted("hasd_rs", mode):
             cfg = mode_config(scale, RANDOM_START_ENV, "hasd", seeds, steps, mode, extra, alphas=direction_alphas, **var)
             spread.update({("hasd",) + k: v for k, v in
                            _spread_rows(get, out, f"scale_{mode}_hasd_rs{swept}", cfg, stored_evals, mode).items()})
@@ -255,8 +271,10 @@ def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | Non
     first += [next(r for r in rows if r["mode"] == m and r["method"] == "hasd" and r["alpha"] == shown) for m in labels]
     for r in first:
         r["panel"] = "LSD" if r["method"] == "lsd" else f"{r['mode']} HaSD alpha={shown:g}"
-    common.skills_panels(os.path.join(results, "figure.png"), first, "panel")
-    front_figure(os.path.join(results, "front.png"), summary)
+    if first:  # a process that trained only random-start groups has no skills to draw
+        common.skills_panels(os.path.join(results, "figure.png"), first, "panel")
+    if summary:
+        front_figure(os.path.join(results, "front.png"), summary)
     return rows
 
 
@@ -272,18 +290,25 @@ def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
         alphas = parse_numbers(a.alphas, "--alphas")
         directions = parse_numbers(a.direction_alphas, "--direction-alphas") or ()
         thresholds = parse_numbers(a.thresholds, "--thresholds") or ()
+        front_alphas = parse_numbers(a.front_alphas, "--front-alphas") or None
         extra = parse_overrides(tuple(a.set), "hasd", "nav2d")  # typed as HaSD's fields, which LSD's share
     except ConfigError as e:
         p.error(str(e))
     if not alphas:
         p.error("--alphas must not be empty")
+    groups = tuple(g.strip() for g in a.groups.split(",") if g.strip())
+    bad = [g for g in groups if g not in GROUPS and not (g.partition(":")[0] in modes and g.partition(":")[2]
+                                                         in MODE_GROUPS)]
+    if not groups or bad:
+        p.error(f"--groups must name some of {','.join(GROUPS)} (or mode:kind for a mode --modes trains, kind one "
+                f"of {','.join(MODE_GROUPS)}), got {a.groups!r}")
     unknown = [i for i in a.sweep if ":" in i and i.partition(":")[0] not in modes]
     if unknown:
         p.error(f"--sweep {unknown[0]!r} names a mode that --modes does not train ({','.join(modes)})")
     seeds, results = common.prepare_results(p, a, prog, argv, default_seeds=TESTBED_SEEDS)
     try:
         experiment(a.scale, seeds, results, a.runs, a.steps, modes, alphas, directions, not a.no_ahasd, extra,
-                   a.stored_evals, thresholds, not a.no_lsd, tuple(a.sweep))
+                   a.stored_evals, thresholds, not a.no_lsd, tuple(a.sweep), groups, front_alphas)
     except ConfigError as e:
         return common.error(e)
     print(f"wrote {results}")
@@ -296,6 +321,10 @@ def _parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--alphas", default=",".join(f"{a:g}" for a in ALPHAS))
     p.add_argument("--direction-alphas", default=",".join(f"{a:g}" for a in DIRECTION_ALPHAS),
                    help="HaSD's random-start groups for the downstream direction spread ('' for none)")
+    p.add_argument("--front-alphas", default="", help="alpha-HaSD's front's alphas ('' for --alphas)")
+    p.add_argument("--groups", default=",".join(GROUPS),
+                   help="the kinds of group to train or read, 'threshold:ahasd' for one mode's (processes "
+                        "sharing a GPU each take some)")
     p.add_argument("--no-ahasd", action="store_true", help="skip alpha-HaSD's front")
     p.add_argument("--no-lsd", action="store_true", help="leave out LSD's reference groups")
     p.add_argument("--thresholds", default=",".join(f"{t:g}" for t in THRESHOLDS),
