@@ -208,9 +208,16 @@ def _git_commit() -> str:
 
 
 def _group_config(folder: str) -> dict[str, Any]:
-    """The first run group's config under a folder (`config.json` with a `config` object), or {}."""
-    for p in sorted(glob.glob(os.path.join(folder, "**", rundir.CONFIG), recursive=True)):
-        data = read_json(p)
+    """The first run group's config under a folder (`config.json` with a `config` object), else that of
+    the first group its metrics.csv names (the `group` column: groups trained outside the folder, their
+    small files copied back from a GPU), or {}."""
+    paths = sorted(glob.glob(os.path.join(folder, "**", rundir.CONFIG), recursive=True))
+    metrics = os.path.join(folder, "metrics.csv")
+    if os.path.isfile(metrics):
+        groups = dict.fromkeys(r.get("group", "") for r in read_csv(metrics)[1])
+        paths += [os.path.join(g, rundir.CONFIG) for g in groups if g]
+    for p in paths:
+        data = read_json(p) if os.path.isfile(p) else None
         if isinstance(data, dict) and isinstance(data.get("config"), dict):
             return data["config"]
     return {}

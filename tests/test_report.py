@@ -132,6 +132,19 @@ def test_write_manifest_folds_command_txt_and_the_group_config(tmp_path):
     assert report.load_manifest(str(folder)) == m
 
 
+def test_write_manifest_reads_the_config_of_a_group_its_metrics_name(tmp_path):
+    """Groups trained elsewhere (small files copied back from a GPU) are named by metrics.csv's `group`
+    column; the manifest's preset, steps and seeds come from the first of them."""
+    group = tmp_path / "runs" / "scale_lsd"
+    group.mkdir(parents=True)
+    (group / "config.json").write_text(json.dumps({"config": {"preset": "paper", "steps": 200000, "seeds": 3}}))
+    folder = tmp_path / "nav2d_scale" / "paper_200k_3s_h200"
+    folder.mkdir(parents=True)
+    (folder / "metrics.csv").write_text(f"tag,group,coverage\nscale_lsd,{group},346\n")
+    m = report.write_manifest(str(folder), "NVIDIA H200", ["python -m experiments nav2d_scale --scale paper"])
+    assert (m["preset"], m["steps"], m["seeds"]) == ("paper", 200000, 3)
+
+
 def test_number_formatting_is_stable():
     assert [report.fmt(x) for x in (3, 2.0, 0.123456, 1782.16, 1.5e-05, "020e407", "", None, True)] == [
         "3", "2", "0.1235", "1782", "1.5e-05", "020e407", "", "", "true"]

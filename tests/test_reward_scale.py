@@ -172,8 +172,18 @@ def test_nav2d_scale_sweeps_one_modes_groups(tmp_path):
     assert cov["raw skill.dsd_scale=5"] > cov["raw skill.dsd_scale=1"]
     assert [r["mode"] for r in csv.DictReader(open(res / "checks.csv"))] == ["raw skill.dsd_scale=1",
                                                                              "raw skill.dsd_scale=5"]
-    # a mode-prefixed sweep of a mode the command does not train is one error, before anything is written
-    with pytest.raises(SystemExit) as bad:
-        nav2d_scale.main(argv[:-4] + ["--sweep", "gate:skill.dsd_scale=1", "--results", str(tmp_path / "bad"),
-                                      "--runs", str(tmp_path / "runs")])
-    assert bad.value.code == 2 and not (tmp_path / "bad").exists()
+    # a process that reads some kinds of group (processes sharing a GPU each train some) has their rows
+    # alone; the kinds named per mode ('raw:hasd') give back the whole table from the stored evaluations
+    part, whole = tmp_path / "part", tmp_path / "whole"
+    assert nav2d_scale.main(argv[:-4] + ["--groups", "hasd", "--stored-evals", "--results", str(part),
+                                         "--runs", str(tmp_path / "runs")]) == 0
+    assert {r["method"] for r in csv.DictReader(open(part / "table.csv"))} == {"hasd"}
+    assert nav2d_scale.main(argv[:-4] + ["--groups", "lsd,raw:hasd", "--stored-evals", "--results", str(whole),
+                                         "--runs", str(tmp_path / "runs")]) == 0
+    assert (whole / "table.csv").read_text() == (res / "table.csv").read_text()
+    # a mode-prefixed sweep or group of a mode the command does not train is one error, before anything
+    # is written
+    for item in (["--sweep", "gate:skill.dsd_scale=1"], ["--groups", "gate:hasd"], ["--groups", "lsd,probe"]):
+        with pytest.raises(SystemExit) as bad:
+            nav2d_scale.main(argv[:-4] + item + ["--results", str(tmp_path / "bad"), "--runs", str(tmp_path / "runs")])
+        assert bad.value.code == 2 and not (tmp_path / "bad").exists()
