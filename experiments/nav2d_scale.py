@@ -212,19 +212,24 @@ def front_figure(path: str, summary: list[dict]) -> None:
     plots._save(fig, path)
 
 
+def select_groups(groups: tuple[str, ...], lsd: bool = True, ahasd: bool = True,
+                  direction_alphas: bool = True) -> tuple[str, ...]:
+    """`groups` less LSD's kinds (`lsd` False), alpha-HaSD's fronts (`ahasd` False) and the
+    random-start kinds (no direction alphas): --no-lsd and --no-ahasd are shorthands of --groups."""
+    return tuple(g for g in groups if (lsd or not g.startswith("lsd")) and (ahasd or not g.endswith("ahasd"))
+                 and (direction_alphas or not g.endswith("_rs")))
+
+
 def experiment(scale: str, seeds: int, results: str, runs: str, steps: int | None = None,
                modes: tuple[str, ...] = reward_scale.MODES, alphas: tuple[float, ...] = ALPHAS,
-               direction_alphas: tuple[float, ...] = DIRECTION_ALPHAS, ahasd: bool = True,
+               direction_alphas: tuple[float, ...] = DIRECTION_ALPHAS,
                extra: dict[str, Any] | None = None, stored_evals: bool = False,
-               thresholds: tuple[float, ...] = THRESHOLDS, lsd: bool = True,
-               sweep: tuple[str, ...] = (), groups: tuple[str, ...] = GROUPS,
-               front_alphas: tuple[float, ...] | None = None) -> list[dict]:
-    """Train (or read) the `groups` kinds (GROUPS) and write the tables from them; `lsd` False leaves
-    out LSD's reference groups and `ahasd` False alpha-HaSD's front; `sweep` ('skill.dsd_scale=1,5', ...)
-    makes per-run variants of every mode's groups, LSD's excepted; alpha-HaSD's front is evaluated at
-    `front_alphas` (default `alphas`)."""
-    groups = tuple(g for g in groups if (lsd or not g.startswith("lsd")) and (ahasd or not g.endswith("ahasd"))
-                   and (direction_alphas or not g.endswith("_rs")))
+               thresholds: tuple[float, ...] = THRESHOLDS, sweep: tuple[str, ...] = (),
+               groups: tuple[str, ...] = GROUPS, front_alphas: tuple[float, ...] | None = None) -> list[dict]:
+    """Train (or read) the `groups` kinds (GROUPS, `select_groups`) and write the tables from them;
+    `sweep` ('skill.dsd_scale=1,5', ...) makes per-run variants of every mode's groups, LSD's excepted;
+    alpha-HaSD's front is evaluated at `front_alphas` (default `alphas`)."""
+    groups = select_groups(groups, direction_alphas=bool(direction_alphas))
 
     def wanted(kind: str, mode: str | None = None) -> bool:
         return kind in groups or f"{mode}:{kind}" in groups
@@ -307,8 +312,8 @@ def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
         p.error(f"--sweep {unknown[0]!r} names a mode that --modes does not train ({','.join(modes)})")
     seeds, results = common.prepare_results(p, a, prog, argv, default_seeds=TESTBED_SEEDS)
     try:
-        experiment(a.scale, seeds, results, a.runs, a.steps, modes, alphas, directions, not a.no_ahasd, extra,
-                   a.stored_evals, thresholds, not a.no_lsd, tuple(a.sweep), groups, front_alphas)
+        experiment(a.scale, seeds, results, a.runs, a.steps, modes, alphas, directions, extra, a.stored_evals,
+                   thresholds, tuple(a.sweep), select_groups(groups, not a.no_lsd, not a.no_ahasd), front_alphas)
     except ConfigError as e:
         return common.error(e)
     print(f"wrote {results}")

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import glob
+import itertools
 import json
 import os
 import subprocess
@@ -211,12 +212,13 @@ def _group_config(folder: str) -> dict[str, Any]:
     """The first run group's config under a folder (`config.json` with a `config` object), else that of
     the first group its metrics.csv names (the `group` column: groups trained outside the folder, their
     small files copied back from a GPU), or {}."""
-    paths = sorted(glob.glob(os.path.join(folder, "**", rundir.CONFIG), recursive=True))
-    metrics = os.path.join(folder, "metrics.csv")
-    if os.path.isfile(metrics):
-        groups = dict.fromkeys(r.get("group", "") for r in read_csv(metrics)[1])
-        paths += [os.path.join(g, rundir.CONFIG) for g in groups if g]
-    for p in paths:
+    def named_by_metrics():  # read only when no config lies under the folder
+        metrics = os.path.join(folder, "metrics.csv")
+        rows = read_csv(metrics)[1] if os.path.isfile(metrics) else []
+        yield from (os.path.join(g, rundir.CONFIG) for g in dict.fromkeys(r.get("group", "") for r in rows) if g)
+
+    found = sorted(glob.glob(os.path.join(folder, "**", rundir.CONFIG), recursive=True))
+    for p in itertools.chain(found, named_by_metrics()):
         data = read_json(p) if os.path.isfile(p) else None
         if isinstance(data, dict) and isinstance(data.get("config"), dict):
             return data["config"]
