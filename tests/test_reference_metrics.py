@@ -1,4 +1,5 @@
-"""A short HaSD quick-preset group trains and evaluates to the committed reference metrics bit for bit.
+"""A short HaSD quick-preset group trains and evaluates to the committed reference metrics bit for bit
+(on the reference's machine; tests/reference/make_reference.py).
 
 The reference (tests/reference/metrics.json, written by `python -m tests.reference.make_reference`) holds
 the group's resolved config, every chunk's metrics.jsonl line (without wall-clock fields) and every
@@ -8,6 +9,9 @@ a change meant to alter training regenerates the reference.
 import importlib.util
 import json
 import os
+import warnings
+
+import pytest
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -20,11 +24,23 @@ def load_reference_module():
 
 
 def check_case(name: str, tmp_path) -> None:
+    """Bit for bit on the machine the reference was made on; elsewhere each run's first chunk to 1e-4
+    (make_reference's docstring says why), with a warning that says so."""
+    from tests.reference import machine
+
     ref_mod = load_reference_module()
     with open(ref_mod.REFERENCE) as f:
-        ref = json.load(f)[name]
-    got = ref_mod.run_case(ref["config"], str(tmp_path))
-    bad = ref_mod.differences(ref_mod.renamed(ref), got, name)
+        ref = json.load(f)
+    made_on = ref.get(ref_mod.MACHINE_KEY, {})
+    if made_on.get("id") != machine()["id"] and name not in ref_mod.LOOSE_CASES:
+        pytest.skip(f"{name}: not the reference's machine ({made_on}) and its first chunk is too long to compare "
+                    "here; the tiny cases check the same step (make_reference --rebase makes it exact here)")
+    got = ref_mod.run_case(ref[name]["config"], str(tmp_path))
+    bad, exact = ref_mod.compare(ref, name, got)
+    if not exact:
+        warnings.warn(f"{name}: not the reference's machine ({made_on}), first chunks "
+                      f"compared to rtol {ref_mod.LOOSE_RTOL}; `python -m tests.reference.make_reference --rebase` "
+                      "on this machine makes the test exact here", stacklevel=2)
     assert not bad, "\n".join(bad[:40])
 
 

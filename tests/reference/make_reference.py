@@ -2,12 +2,20 @@
 
     python -m tests.reference.make_reference            # rewrite tests/reference/metrics.json
     python -m tests.reference.make_reference --check    # rerun and compare, as the test does
+    python -m tests.reference.make_reference --rebase   # rerun the stored configs on this machine, rewrite
 
 Each case is one group trained and evaluated through the run-directory API on CPU; what is kept is
 every chunk's metrics.jsonl line without the wall-clock fields, and every run's eval/metrics.json.
 The resolved config of each case is stored beside its metrics and the test rebuilds the config from
 it (through the run-directory config reader), so later changes to the presets do not change the
 reference. Regenerate it (and say why in the commit) when a change is meant to alter training.
+
+The file also records the machine it was made on (tests/reference `machine()`). On that kind of
+machine the test compares every value exactly; on another (a different CPU generation or jaxlib)
+the bits differ from the first update on, so it compares only each run's first chunk of the tiny
+cases (LOOSE_CASES), to a relative 1e-4, which still catches a change to the update rules. `--rebase` moves the reference to this
+machine without touching its configs: the way to follow CI onto new hardware.
+
 """
 from __future__ import annotations
 
@@ -21,6 +29,8 @@ import tempfile
 HERE = os.path.dirname(os.path.abspath(__file__))
 REFERENCE = os.path.join(HERE, "metrics.json")
 WALL_CLOCK = ("sps", "train_s")
+MACHINE_KEY = "machine"  # the top-level entry that is not a case
+LOOSE_RTOL = 1e-4
 # Metric keys renamed since the reference was written: compared under their names today.
 RENAMED_METRICS = {"alpha_ent": "temperature"}
 
@@ -68,6 +78,9 @@ SCALE_CASES["hasd_variants_tiny"] = _tiny("hasd", variants=(
     (("sac.critic_lr", 3e-4), ("skill.dsd_scale", 3.0), ("feedback.query_window", 600))), **RAW)
 CASES.update(METHOD_CASES)
 CASES.update(SCALE_CASES)
+# the cases whose first chunk (1200 env steps, 600 updates) is short enough to compare on another machine;
+# hasd_quick's first chunk (5000 steps) already differs by percents there
+LOOSE_CASES = tuple(METHOD_CASES) + tuple(SCALE_CASES)
 
 
 def case_config(case: dict):
@@ -122,35 +135,87 @@ def differences(want, got, path: str = "") -> list[str]:
     return []
 
 
+def first_chunk_differences(want: dict, got: dict, name: str, rtol: float = LOOSE_RTOL) -> list[str]:
+    """Where each run's first chunk differs by more than `rtol` (relative): the check on a machine other
+    than the reference's, where only the first chunk is close enough to compare."""
+    out = [f"{name}/chunks/{run}: missing" for run in want["chunks"] if run not in got["chunks"]]
+    for run, lines in want["chunks"].items():
+        if run not in got["chunks"]:
+            continue
+        if len(lines) != len(got["chunks"][run]):
+            out.append(f"{name}/chunks/{run}: {len(got['chunks'][run])} entries, expected {len(lines)}")
+            continue
+        a, b = lines[0], got["chunks"][run][0]
+        out += [f"{name}/chunks/{run}[0]/{k}: missing" for k in a if k not in b]
+        out += [f"{name}/chunks/{run}[0]/{k}: unexpected" for k in b if k not in a]
+        for k in a.keys() & b.keys():
+            x, y = a[k], b[k]
+            if isinstance(x, float) and isinstance(y, (int, float)):
+                if not (math.isnan(x) and math.isnan(y)) and not math.isclose(x, y, rel_tol=rtol, abs_tol=1e-12):
+                    out.append(f"{name}/chunks/{run}[0]/{k}: {y!r}, expected {x!r} (rtol {rtol})")
+            elif x != y:
+                out.append(f"{name}/chunks/{run}[0]/{k}: {y!r}, expected {x!r}")
+    return out
+
+
+def compare(ref: dict, name: str, got: dict) -> tuple[list[str], bool]:
+    """(differences, exact): every value exactly on the reference's machine, else the first chunks."""
+    from tests.reference import machine
+
+    exact = ref.get(MACHINE_KEY, {}).get("id") == machine()["id"]
+    want = renamed(ref[name])
+    return (differences(want, got, name) if exact else first_chunk_differences(want, got, name)), exact
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--check", action="store_true", help="rerun the stored configs and compare with the reference")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--check", action="store_true", help="rerun the stored configs and compare with the reference")
+    mode.add_argument("--rebase", action="store_true",
+                      help="rerun the stored configs on this machine and rewrite their metrics (each config written back as read)")
     p.add_argument("--out", default=REFERENCE)
     p.add_argument("--cases", default=",".join(CASES), help="comma-separated, default: all")
     a = p.parse_args(argv)
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    from tests.reference import PORTABLE_XLA_FLAGS
+    from tests.reference import PORTABLE_XLA_FLAGS, machine
 
     os.environ["XLA_FLAGS"] = f"{PORTABLE_XLA_FLAGS} {os.environ.get('XLA_FLAGS', '')}"
     names = [c for c in a.cases.split(",") if c]
+    unknown = [c for c in names if c not in CASES]
+    if unknown:
+        print(f"error: unknown case(s) {', '.join(unknown)}; known: {', '.join(CASES)}", file=sys.stderr)
+        return 2
+    from hasd_jax.config import config_from_dict
     if a.check:
         with open(a.out) as f:
             ref = json.load(f)
         bad = []
-        for name in names:
+        exact = ref.get(MACHINE_KEY, {}).get("id") == machine()["id"]
+        for name in names if exact else [n for n in names if n in LOOSE_CASES]:
             with tempfile.TemporaryDirectory() as tmp:
                 got = run_case(ref[name]["config"], tmp)
-            bad += differences(renamed(ref[name]), got, name)
-        print("\n".join(bad) if bad else "identical")
+            bad += compare(ref, name, got)[0]
+        how = "bit for bit" if exact else f"first chunks to rtol {LOOSE_RTOL} (another machine than the reference's)"
+        print("\n".join(bad) if bad else f"identical, {how}")
         return 1 if bad else 0
     ref = {}
     if os.path.isfile(a.out):
         with open(a.out) as f:
-            ref = json.load(f)  # the cases not named stay as they are
+            ref = json.load(f)
+    left = sorted(set(CASES) - set(names))
+    if ref and ref.get(MACHINE_KEY, {}).get("id") != machine()["id"] and left:
+        print(f"error: the reference was made on another machine; rewrite every case (left out: {', '.join(left)})",
+              file=sys.stderr)
+        return 2
+    if a.rebase and any(name not in ref for name in names):
+        print(f"error: --rebase reruns stored cases; not stored: {', '.join(n for n in names if n not in ref)}",
+              file=sys.stderr)
+        return 2
     for name in names:
-        cfg = case_config(CASES[name])
+        cfg = config_from_dict(ref[name]["config"]) if a.rebase else case_config(CASES[name])
         with tempfile.TemporaryDirectory() as tmp:
             ref[name] = {"config": cfg.to_dict(), **run_case(cfg.to_dict(), tmp)}
+    ref[MACHINE_KEY] = machine()
     with open(a.out, "w") as f:
         json.dump(ref, f, indent=1, sort_keys=True)
         f.write("\n")
