@@ -5,6 +5,9 @@ A state is stored as a flat dict {leaf name: array}, the name being the leaf's p
 name, so the order of a state's fields is free to change. A checkpoint of format 1 (leaves by
 position, written before names) is refused with one error naming its format.
 
+A leaf this code keeps where an older layout kept several (the replay buffer's fields, now one array)
+is rebuilt from those by an `Upgrade` the caller passes, so such a checkpoint still resumes.
+
 Orbax writes to a temporary folder and renames it when complete, so a kill never leaves a partial
 checkpoint that looks finished. Zero-size leaves (MJX's Data has some) are not stored (orbax refuses
 them) and come back as zeros.
@@ -15,6 +18,7 @@ import asyncio
 import contextlib
 import os
 import re
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import jax
@@ -27,6 +31,15 @@ VERSION = 2
 FORMAT_KEY = "__hasd_jax_checkpoint_format__"
 KEEP = 2  # checkpoints kept per group
 _DRAIN_S = 60.0  # at most this long for tensorstore reads still in flight after a failed restore
+
+
+@dataclass(frozen=True)
+class Upgrade:
+    """Leaf `target` of this code's state, built by `build` from leaves `sources` of an older layout
+    (host arrays, in that order) when a checkpoint has all the sources and not the target."""
+    target: str
+    sources: tuple[str, ...]
+    build: Callable[[list[np.ndarray]], np.ndarray]
 
 
 def leaf_names(tree: Any) -> list[str]:
@@ -76,7 +89,7 @@ def _layout_difference(meta: dict, target: dict) -> str | None:
 
 
 def restore(directory: str, abstract: Any, fresh: Callable[[list[str]], list] | None = None,
-            optional: Sequence[str] = ()) -> tuple[int, Any] | None:
+            optional: Sequence[str] = (), upgrades: Sequence[Upgrade] = ()) -> tuple[int, Any] | None:
     """The last checkpoint under `directory` as `abstract`'s tree (its shapes, dtypes and shardings),
     or None without one.
 
@@ -84,7 +97,8 @@ def restore(directory: str, abstract: Any, fresh: Callable[[list[str]], list] | 
     field existed): those come from `fresh(names)` (zeros without it). Any other missing leaf makes a
     broken checkpoint; a leaf of another shape or dtype, or one this state does not have, another
     layout. Each is one CheckpointError, as is a checkpoint of another format; a broken one's says
-    what broke and which older checkpoint (orbax keeps `KEEP`) still restores."""
+    what broke and which older checkpoint (orbax keeps `KEEP`) still restores. `upgrades` rebuild
+    leaves an older layout stored in other forms."""
     if not os.path.isdir(directory):
         return None
     with _draining_event_loops():
@@ -96,13 +110,13 @@ def restore(directory: str, abstract: Any, fresh: Callable[[list[str]], list] | 
             target = _named(abstract)
             where = os.path.join(directory, str(step))
             try:
-                payload, missing = _read(mngr, step, target, optional, where)
+                payload, missing = _read(mngr, step, target, optional, where, upgrades)
             except CheckpointError:
                 raise
             except Exception as e:
                 older = [s for s in mngr.all_steps() if s < step]
-                raise CheckpointError(_broken_message(where, describe(e, where), older,
-                                                      _intact_step(mngr, older, target, optional))) from None
+                intact = _intact_step(mngr, older, target, optional, upgrades)
+                raise CheckpointError(_broken_message(where, describe(e, where), older, intact)) from None
         finally:
             mngr.close()
     if missing:
@@ -111,7 +125,8 @@ def restore(directory: str, abstract: Any, fresh: Callable[[list[str]], list] | 
     return int(step), _refill(abstract, payload)
 
 
-def _read(mngr: Any, step: int, target: dict, optional: Sequence[str], where: str) -> tuple[dict, list[str]]:
+def _read(mngr: Any, step: int, target: dict, optional: Sequence[str], where: str,
+          upgrades: Sequence[Upgrade] = ()) -> tuple[dict, list[str]]:
     """(payload by name, names of the optional leaves it lacks) of checkpoint `step`. A checkpoint of
     another format or layout is a CheckpointError; any other exception means the checkpoint is broken."""
     import orbax.checkpoint as ocp
@@ -120,7 +135,12 @@ def _read(mngr: Any, step: int, target: dict, optional: Sequence[str], where: st
     if FORMAT_KEY not in meta:
         raise CheckpointError(_format_error(where, 1 if meta and all(k.isdigit() for k in meta) else None))
     stored = set(meta) - {FORMAT_KEY}
-    missing = [k for k in target if k not in stored]
+    applied = [u for u in upgrades if u.target in target and u.target not in stored
+               and all(src in stored for src in u.sources)]
+    sources = {src for u in applied for src in u.sources}
+    stored -= sources
+    stored_or_built = stored | {u.target for u in applied}
+    missing = [k for k in target if k not in stored_or_built]
     broken = [k for k in missing if k.split(".", 1)[0] not in optional]
     if broken:
         raise ValueError(f"leaf {broken[0]} missing")
@@ -130,20 +150,26 @@ def _read(mngr: Any, step: int, target: dict, optional: Sequence[str], where: st
                               f"hasd-jax builds ({problem}): resume or evaluate it with the version that wrote it "
                               "(config.json, versions.hasd_jax), or train the group again with --overwrite")
     want = {k: target[k] for k in target if k in stored}
+    want.update({src: np.zeros(tuple(meta[src].shape), np.dtype(str(meta[src].dtype))) for src in sources})
     want[FORMAT_KEY] = jax.ShapeDtypeStruct((1,), jnp.int32)
     payload = mngr.restore(step, args=ocp.args.StandardRestore(want))
     version = int(np.asarray(payload.pop(FORMAT_KEY))[0])
     if version != VERSION:
         raise CheckpointError(_format_error(where, version))
+    for u in applied:
+        built = np.asarray(u.build([np.asarray(payload.pop(src)) for src in u.sources]), target[u.target].dtype)
+        sharding = getattr(target[u.target], "sharding", None)
+        payload[u.target] = jax.device_put(built, sharding) if sharding is not None else jnp.asarray(built)
     return payload, missing
 
 
-def _intact_step(mngr: Any, steps: Sequence[int], target: dict, optional: Sequence[str]) -> int | None:
+def _intact_step(mngr: Any, steps: Sequence[int], target: dict, optional: Sequence[str],
+                 upgrades: Sequence[Upgrade] = ()) -> int | None:
     """The newest of `steps` that restores whole into `target` (read in full: its metadata alone would
     pass a checkpoint whose array files are cut short), or None."""
     for step in sorted(steps, reverse=True):
         try:
-            _read(mngr, step, target, optional, str(step))
+            _read(mngr, step, target, optional, str(step), upgrades)
         except Exception:
             continue
         return int(step)

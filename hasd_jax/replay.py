@@ -4,52 +4,132 @@ Episodes have a fixed length T (they end only by the time limit), so the buffer 
 episodes. Observations are stored once per step, T + 1 per episode: the next observation of step t
 is obs[ep, t + 1], which also keeps the pre-reset observation for bootstrapping through truncation.
 Query segments are slices [u, u + seg) of one episode, so they can never cross episodes.
+
+Everything a step writes (the next observation, the action and the teacher's features) lies side by
+side in one row of `steps`, so a step is one write into the buffer, where a field apiece costs a GPU
+kernel launch each (`benchmarks.gpu_kernels`: 9 launches to 1). A transition's fields are still read
+one gather each: reading whole rows changes how XLA's CPU code rounds the φ loss.
 """
 from __future__ import annotations
 
+import math
 from typing import Dict
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
 @struct.dataclass
 class Replay:
-    obs: jax.Array  # (C, T + 1, obs_dim)
-    action: jax.Array  # (C, T, act_dim)
-    feats: Dict[str, jax.Array]  # each (C, T, ...): teacher features of step t (after the step)
+    # (C, T + 1, width): row 0 holds the episode's first observation (the rest of it zero), row t + 1 the
+    # observation after step t, that step's action and its teacher features (`columns` says where)
+    steps: jax.Array
     z: jax.Array  # (C, z_dim)
     alpha: jax.Array  # (C,)
     ep_return: jax.Array  # (C,): the env's ground-truth return, written when the episode ends
     pred_return: jax.Array  # (C,): the return under r_psi (SMERL+PbRL), rewritten after each session
     episodes: jax.Array  # int32 scalar: episodes started so far (all envs)
     num_envs: int = struct.field(pytree_node=False, default=1)
+    # ((name, first column, shape), ...): "obs", "action", then each feature
+    columns: tuple = struct.field(pytree_node=False, default=())
 
     @property
     def capacity(self) -> int:
-        return self.obs.shape[0]
+        return self.steps.shape[-3]
 
     @property
     def horizon(self) -> int:
-        return self.action.shape[1]
+        return self.steps.shape[-2] - 1
+
+    @property
+    def obs(self) -> jax.Array:
+        """(C, T + 1, obs_dim), after any leading run axes (as every view)"""
+        return field(self, "obs", self.steps)
+
+    @property
+    def action(self) -> jax.Array:
+        """(C, T, act_dim)"""
+        return field(self, "action", self.steps[..., 1:, :])
+
+    @property
+    def feats(self) -> Dict[str, jax.Array]:
+        """each (C, T, ...): teacher features of step t (after the step)"""
+        return {name: field(self, name, self.steps[..., 1:, :]) for name, _, _ in self.columns[2:]}
+
+
+def field(buf: Replay, name: str, rows: jax.Array) -> jax.Array:
+    """Field `name` of rows read from `buf.steps` (any leading index shape), in its own shape."""
+    for n, start, shape in buf.columns:
+        if n == name:
+            width = math.prod(shape)
+            return rows[..., start:start + width].reshape(rows.shape[:-1] + tuple(shape))
+    raise KeyError(name)
+
+
+def _take(buf: Replay, name: str, ep: jax.Array, row: jax.Array) -> jax.Array:
+    """Field `name` of rows `row` of episodes `ep`, read alone (one gather of its columns)."""
+    for n, start, shape in buf.columns:
+        if n == name:
+            x = buf.steps[ep, row, start:start + math.prod(shape)]
+            return x.reshape(x.shape[:-1] + tuple(shape))
+    raise KeyError(name)
+
+
+def pack(buf: Replay, fields: Dict[str, jax.Array], lead: int) -> jax.Array:
+    """`fields` (every column, each with `lead` leading axes) side by side in rows of `buf.steps`."""
+    parts = [jnp.asarray(fields[name], jnp.float32).reshape(fields[name].shape[:lead] + (math.prod(shape),))
+             for name, _, shape in buf.columns]
+    return jnp.concatenate(parts, -1)
 
 
 def init_replay(capacity: int, horizon: int, obs_dim: int, act_dim: int, z_dim: int,
                 feat_shapes: Dict[str, tuple], num_envs: int) -> Replay:
     """An empty buffer of `capacity` episodes (rounded so the in-progress batch always fits)."""
     capacity = max(int(capacity), 2 * num_envs)
+    columns, start = [], 0
+    for name, shape in (("obs", (obs_dim,)), ("action", (act_dim,)), *feat_shapes.items()):
+        columns.append((name, start, tuple(shape)))
+        start += math.prod(shape)
     return Replay(
-        obs=jnp.zeros((capacity, horizon + 1, obs_dim), jnp.float32),
-        action=jnp.zeros((capacity, horizon, act_dim), jnp.float32),
-        feats={k: jnp.zeros((capacity, horizon) + tuple(s), jnp.float32) for k, s in feat_shapes.items()},
+        steps=jnp.zeros((capacity, horizon + 1, start), jnp.float32),
         z=jnp.zeros((capacity, z_dim), jnp.float32),
         alpha=jnp.zeros((capacity,), jnp.float32),
         ep_return=jnp.zeros((capacity,), jnp.float32),
         pred_return=jnp.zeros((capacity,), jnp.float32),
         episodes=jnp.zeros((), jnp.int32),
         num_envs=num_envs,
+        columns=tuple(columns),
     )
+
+
+def checkpoint_upgrade(buf: Replay, prefix: str = "buf"):
+    """The `checkpoint.Upgrade` that builds `steps` from a checkpoint of the layout with a leaf per field
+    (`<prefix>.obs`, `.action`, `.feats.<name>`), for a buffer of `buf`'s shape (leading run axes kept)."""
+    from hasd_jax.checkpoint import Upgrade
+
+    names = [name for name, _, _ in buf.columns]
+    sources = tuple(f"{prefix}.{n}" if n in ("obs", "action") else f"{prefix}.feats.{n}" for n in names)
+
+    def build(arrays: list) -> np.ndarray:
+        steps = np.zeros(buf.steps.shape, np.float32)
+        for (name, start, shape), x in zip(buf.columns, arrays):
+            width = math.prod(shape)
+            rows = steps if name == "obs" else steps[..., 1:, :]
+            rows[..., start:start + width] = np.reshape(x, x.shape[:rows.ndim - 1] + (width,))
+        return steps
+
+    return Upgrade(target=f"{prefix}.steps", sources=sources, build=build)
+
+
+def with_episodes(buf: Replay, obs: jax.Array, action: jax.Array, feats: Dict[str, jax.Array]) -> Replay:
+    """`buf` with its first episodes' steps replaced by given ones (obs (n, T + 1, ...), action and feats
+    (n, T, ...)): for filling a buffer outside the training loop."""
+    n = obs.shape[0]
+    rows = pack(buf, {"action": action, **feats, "obs": obs[:, 1:]}, 2)
+    first = jnp.zeros((n, 1, buf.steps.shape[-1]), jnp.float32).at[..., :obs.shape[-1]].set(obs[:, :1])
+    return buf.replace(steps=buf.steps.at[:n].set(jnp.concatenate([first, rows], 1)))
 
 
 def current_slots(buf: Replay) -> jax.Array:
@@ -61,7 +141,7 @@ def start_episodes(buf: Replay, obs0: jax.Array, z: jax.Array, alpha: jax.Array)
     """Open one new episode per env (overwriting the oldest) and store its first observation."""
     slots = (buf.episodes + jnp.arange(buf.num_envs)) % buf.capacity
     return buf.replace(
-        obs=buf.obs.at[slots, 0].set(obs0),
+        steps=buf.steps.at[slots, 0, :obs0.shape[-1]].set(obs0),
         z=buf.z.at[slots].set(z),
         alpha=buf.alpha.at[slots].set(alpha),
         episodes=buf.episodes + buf.num_envs,
@@ -72,11 +152,8 @@ def add_step(buf: Replay, t: jax.Array, action: jax.Array, next_obs: jax.Array,
              feats: Dict[str, jax.Array]) -> Replay:
     """Write step t of the in-progress episodes."""
     slots = current_slots(buf)
-    return buf.replace(
-        obs=buf.obs.at[slots, t + 1].set(next_obs),
-        action=buf.action.at[slots, t].set(action),
-        feats={k: buf.feats[k].at[slots, t].set(feats[k]) for k in buf.feats},
-    )
+    row = pack(buf, {"obs": next_obs, "action": action, **feats}, 1)
+    return buf.replace(steps=buf.steps.at[slots, t + 1].set(row))
 
 
 def maybe_turn_over(buf: Replay, now: jax.Array, returns: jax.Array, obs0: jax.Array, z: jax.Array,
@@ -97,7 +174,7 @@ def maybe_turn_over(buf: Replay, now: jax.Array, returns: jax.Array, obs0: jax.A
     return buf.replace(
         pred_return=pred,
         ep_return=put(buf.ep_return, cur, returns),
-        obs=buf.obs.at[nxt, 0].set(jnp.where(now, obs0, buf.obs[nxt, 0])),
+        steps=buf.steps.at[nxt, 0, :obs0.shape[-1]].set(jnp.where(now, obs0, buf.steps[nxt, 0, :obs0.shape[-1]])),
         z=put(buf.z, nxt, z),
         alpha=put(buf.alpha, nxt, alpha),
         episodes=buf.episodes + jnp.where(now, buf.num_envs, 0),
@@ -123,14 +200,14 @@ def sample_transitions(buf: Replay, key: jax.Array, shape: tuple) -> Dict[str, j
     t = jax.random.randint(k2, shape, 0, buf.horizon)
     ep = recent_slots(buf, j)
     return {
-        "obs": buf.obs[ep, t],
-        "next_obs": buf.obs[ep, t + 1],
-        "action": buf.action[ep, t],
+        "obs": _take(buf, "obs", ep, t),
+        "next_obs": _take(buf, "obs", ep, t + 1),
+        "action": _take(buf, "action", ep, t + 1),
         "z": buf.z[ep],
         "alpha": buf.alpha[ep],
         "ep_return": buf.ep_return[ep],
         "pred_return": buf.pred_return[ep],
-        "feats": {k: v[ep, t] for k, v in buf.feats.items()},
+        "feats": {name: _take(buf, name, ep, t + 1) for name, _, _ in buf.columns[2:]},
         "slot": ep,
         "t": t,
     }
@@ -163,12 +240,13 @@ def sample_segments(buf: Replay, key: jax.Array, num: int, length: int, recent: 
     j = jax.random.randint(k1, (num,), 0, n)
     u = jax.random.randint(k2, (num,), 0, buf.horizon - length + 1)
     ep = recent_slots(buf, j)[:, None]
-    t = u[:, None] + jnp.arange(length)[None, :]
+    rows = buf.steps[ep, u[:, None] + jnp.arange(length + 1)[None, :]]  # (num, length + 1, width)
+    after = rows[:, 1:]
     return {
-        "obs": buf.obs[ep, t],
-        "next_obs": buf.obs[ep, t + 1],
-        "action": buf.action[ep, t],
-        "feats": {k: v[ep, t] for k, v in buf.feats.items()},
+        "obs": field(buf, "obs", rows[:, :-1]),
+        "next_obs": field(buf, "obs", after),
+        "action": field(buf, "action", after),
+        "feats": {name: field(buf, name, after) for name, _, _ in buf.columns[2:]},
         "episode": ep[:, 0],
         "start": u,
     }

@@ -15,7 +15,7 @@ from typing import Any
 
 import jax
 
-from hasd_jax import checkpoint, evaluate, loop, sharding, tblog
+from hasd_jax import checkpoint, evaluate, loop, replay, sharding, tblog
 from hasd_jax.config import TrainConfig
 from hasd_jax.errors import ConfigError, RunFailed
 from hasd_jax.rundir import RunDir, new_name, run_name
@@ -63,7 +63,8 @@ def restore_states(rd: RunDir, trainer: Trainer, init: Any, inputs: RunInputs, s
     the buffer included), and then the stored r_psi (`RunState.pref`) is relabelled from the restored
     reward model."""
     missing: list[str] = []
-    names = checkpoint.leaf_names(jax.eval_shape(init, inputs))
+    abstract = jax.eval_shape(init, inputs)
+    names = checkpoint.leaf_names(abstract)
 
     def fresh(wanted: list[str]) -> list:
         missing.extend(wanted)
@@ -71,7 +72,8 @@ def restore_states(rd: RunDir, trainer: Trainer, init: Any, inputs: RunInputs, s
         return jax.jit(lambda r: [jax.tree.leaves(init(r))[i] for i in at])(inputs)
 
     target = sharding.restore_target(init, inputs, shards, sharding.read_record(rd.sharding_record) is not None)
-    restored = checkpoint.restore(rd.checkpoints, target, fresh, optional=RESTORABLE_FIELDS)
+    restored = checkpoint.restore(rd.checkpoints, target, fresh, optional=RESTORABLE_FIELDS,
+                                  upgrades=[replay.checkpoint_upgrade(abstract.buf)])
     if restored is None or not missing:
         return restored
     step, states = restored

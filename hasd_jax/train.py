@@ -165,7 +165,7 @@ class Trainer:
                   if self.method.reward_model else None)
         extra = self.method.init_state(self.ctx, hp, k_phi)
         zeros = jnp.zeros((cfg.num_envs,))
-        pref = jnp.zeros(buf.action.shape[:2], jnp.float32) if self.method.reward_model else None
+        pref = jnp.zeros((buf.capacity, buf.horizon), jnp.float32) if self.method.reward_model else None
         scale = reward_scale.init_state() if self.method.reward_model else None
         return RunState(key=key, env=env_state, z=z, alpha=alpha, ep_return=zeros, ep_cost=zeros, buf=buf,
                         sac=sac, phi=phi, reward=reward, pref=pref, scale=scale, extra=extra,
@@ -174,7 +174,9 @@ class Trainer:
 
     def episode_r_psi(self, hp, reward_params, buf: replay.Replay, slot: jax.Array) -> jax.Array:
         """(T,) the policy's r_psi of each transition of the episode in `slot` (`hp`: the run's settings)."""
-        x = preference.reward_input(self.cfg.feedback, buf.obs[slot, :-1], buf.action[slot], buf.obs[slot, 1:])
+        rows = buf.steps[slot]
+        obs = replay.field(buf, "obs", rows)
+        x = preference.reward_input(self.cfg.feedback, obs[:-1], replay.field(buf, "action", rows[1:]), obs[1:])
         return preference.policy_reward(self.rew_m, hp.feedback, reward_params, x)
 
     def relabel(self, hp, reward_params, buf: replay.Replay) -> jax.Array:

@@ -103,8 +103,8 @@ def _buffer(episodes=12, horizon=30):
     buf = replay.init_replay(episodes, horizon, obs_dim=2, act_dim=1, z_dim=2, feat_shapes={"pos": (2,)}, num_envs=1)
     k1, k2 = jax.random.split(jax.random.PRNGKey(4))
     obs = jax.random.normal(k1, (episodes, horizon + 1, 2))
-    return buf.replace(obs=obs, action=jax.random.normal(k2, (episodes, horizon, 1)), feats={"pos": obs[:, 1:]},
-                       episodes=jnp.asarray(episodes, jnp.int32))
+    buf = replay.with_episodes(buf, obs, jax.random.normal(k2, (episodes, horizon, 1)), {"pos": obs[:, 1:]})
+    return buf.replace(episodes=jnp.asarray(episodes, jnp.int32))
 
 
 @pytest.mark.parametrize("selection", ["uniform", "disagreement"])

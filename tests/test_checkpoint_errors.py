@@ -115,3 +115,28 @@ def test_format_and_layout_problems_are_checkpoint_errors(tmp_path):
         checkpoint.restore(str(tmp_path), {**states, "extra": jnp.zeros(3)})
     step, back = checkpoint.restore(str(tmp_path), states)
     assert step == 5 and np.array_equal(back["params"], states["params"])
+
+
+def test_a_checkpoint_of_the_buffer_with_a_leaf_per_field_resumes(tmp_path):
+    """A checkpoint whose replay buffer kept obs, action and each feature as leaves of their own (the
+    layout before one row per step) restores into today's buffer, every value in its place."""
+    import jax
+
+    from hasd_jax import replay
+
+    buf = replay.init_replay(4, 3, 2, 1, 2, {"pos": (2,), "cost": ()}, 1)
+    key = iter(jax.random.split(jax.random.PRNGKey(0), 3))
+    obs, action = jax.random.normal(next(key), (2, 4, 4, 2)), jax.random.normal(next(key), (2, 4, 3, 1))
+    pos, cost = jax.random.normal(next(key), (2, 4, 3, 2)), jnp.arange(24.0).reshape(2, 4, 3)
+    runs = jax.tree.map(lambda x: jnp.stack([x, x]), buf)  # two runs
+    old = {"buf.obs": obs, "buf.action": action, "buf.feats.pos": pos, "buf.feats.cost": cost,
+           **{f"buf.{k}": getattr(runs, k) for k in ("z", "alpha", "ep_return", "pred_return", "episodes")}}
+    checkpoint.save(str(tmp_path), 3, old)
+    state = {"buf": runs}
+    with pytest.raises(CheckpointError, match="leaf buf.steps missing"):
+        checkpoint.restore(str(tmp_path), state)
+    step, back = checkpoint.restore(str(tmp_path), state, upgrades=[replay.checkpoint_upgrade(runs)])
+    got = back["buf"]
+    assert step == 3 and got.steps.shape == (2, 4, 4, 6)
+    for want, have in ((obs, got.obs), (action, got.action), (pos, got.feats["pos"]), (cost, got.feats["cost"])):
+        np.testing.assert_array_equal(np.asarray(have), np.asarray(want))

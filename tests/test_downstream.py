@@ -308,8 +308,9 @@ def _walk_buffer(key, starts: np.ndarray, horizon: int = 40) -> "object":
              "cost": np.zeros(pos.shape[:2])}
     buf = replay.init_replay(n + 1, horizon, 2, 2, 2, {"pos": (2,), "prev_pos": (2,), "start_pos": (2,),
                                                        "cost": ()}, num_envs=1)
-    full = {k: buf.feats[k].at[:n].set(jnp.asarray(v, jnp.float32)) for k, v in feats.items()}
-    return buf.replace(feats=full, episodes=jnp.asarray(n + 1, jnp.int32))
+    buf = replay.with_episodes(buf, jnp.zeros((n, horizon + 1, 2)), jnp.zeros((n, horizon, 2)),
+                               {k: jnp.asarray(v, jnp.float32) for k, v in feats.items()})
+    return buf.replace(episodes=jnp.asarray(n + 1, jnp.int32))
 
 
 def test_start_blind_ceiling_known_answers():

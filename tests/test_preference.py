@@ -77,7 +77,8 @@ def test_pair_agreement_known_answers():
     C, T = 6, 30
     buf = replay.init_replay(C, T, obs_dim=2, act_dim=1, z_dim=2, feat_shapes={"v": ()}, num_envs=1)
     obs = jax.random.normal(jax.random.PRNGKey(0), (C, T + 1, 2))
-    buf = buf.replace(obs=obs, feats={"v": obs[:, :-1, 0]}, episodes=jnp.asarray(C, jnp.int32))
+    buf = replay.with_episodes(buf, obs, jnp.zeros((C, T, 1)), {"v": obs[:, :-1, 0]})
+    buf = buf.replace(episodes=jnp.asarray(C, jnp.int32))
 
     class Linear:  # the ensemble's interface: (E, ..., 1) per-member rewards
         def apply(self, w, x):
