@@ -31,26 +31,35 @@ from hasd_jax.train import make_trainer, run_inputs
 
 
 def bare_tqc_loop(cfg, obs_dim: int, act_dim: int, runs: int, updates: int):
-    """The jitted bare `update_block` loop on fixed random batches, its states and its critic updates per call."""
+    """The jitted bare `update_block` loop, its inputs (the runs' SAC states and one fixed random batch
+    per run) and its critic updates per call.
+
+    The batch is an input of the compiled loop, not a constant in it: XLA folds a constant batch into
+    the networks (a dot with a broadcast operand becomes a reduction), which no sampled batch allows, so
+    a ceiling built on one would count fewer kernels than any real step can."""
     m = tqc.make_sac(cfg.sac, act_dim)
     hp = hyper(cfg).sac  # the run's SAC settings as arrays, as the full step reads them
     B, U = cfg.sac.batch_size, cfg.sac.utd
-    keys = jax.random.split(jax.random.PRNGKey(0), runs)
-    states = jax.vmap(lambda k: tqc.init_sac(m, hp, k, obs_dim, act_dim))(keys)
-    batch = {"obs": jnp.ones((U, B, obs_dim)), "next_obs": jnp.ones((U, B, obs_dim)), "action": jnp.zeros((U, B, act_dim))}
-    rewards = jnp.zeros((U, B))
+    k_init, k_obs, k_next, k_act, k_rew = jax.random.split(jax.random.PRNGKey(0), 5)
+    sac = jax.vmap(lambda k: tqc.init_sac(m, hp, k, obs_dim, act_dim))(jax.random.split(k_init, runs))
+    batch = {"obs": jax.random.normal(k_obs, (runs, U, B, obs_dim)),
+             "next_obs": jax.random.normal(k_next, (runs, U, B, obs_dim)),
+             "action": jax.random.uniform(k_act, (runs, U, B, act_dim), minval=-1.0, maxval=1.0)}
+    rewards = 0.1 * jax.random.normal(k_rew, (runs, U, B))
     steps = max(1, updates // U)
 
     @jax.jit
-    def loop(states, key):
+    def loop(inputs, key):
+        sac, batch, rewards = inputs
+
         def body(s, k):
-            s = jax.vmap(lambda si, ki: tqc.update_block(m, hp, si, batch, rewards, ki, cfg.sac.policy_delay)[0])(
-                s, jax.random.split(k, runs))
+            s = jax.vmap(lambda si, bi, ri, ki: tqc.update_block(m, hp, si, bi, ri, ki, cfg.sac.policy_delay)[0])(
+                s, batch, rewards, jax.random.split(k, runs))
             return s, None
 
-        return jax.lax.scan(body, states, jax.random.split(key, steps))[0]
+        return jax.lax.scan(body, sac, jax.random.split(key, steps))[0], batch, rewards
 
-    return loop, states, steps * U * runs
+    return loop, (sac, batch, rewards), steps * U * runs
 
 
 def bare_tqc(cfg, obs_dim: int, act_dim: int, runs: int, updates: int) -> float:

@@ -108,6 +108,6 @@ def discriminator(hidden: Sequence[int], out: int) -> MLP:
 def flat_adam(lr: float) -> optax.GradientTransformation:
     """Adam over the parameters raveled into one vector: the same update element for element, but one
     kernel for all of a network's leaves, with no moment kept in a layout of its own. On an H100 it
-    cuts the Nav2D paper step from 365 to 342 kernel launches and the bare-TQC block from 288 to 262
+    cuts the Nav2D paper step from 365 to 342 kernel launches and the bare-TQC block from 296 to 272
     (`benchmarks.gpu_kernels`); at one run the step is launch-bound."""
     return optax.flatten(optax.adam(lr))
