@@ -20,6 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from hasd_jax.checkpoint import Upgrade
+
 
 @struct.dataclass
 class Replay:
@@ -59,22 +61,25 @@ class Replay:
         return {name: field(self, name, self.steps[..., 1:, :]) for name, _, _ in self.columns[2:]}
 
 
-def field(buf: Replay, name: str, rows: jax.Array) -> jax.Array:
-    """Field `name` of rows read from `buf.steps` (any leading index shape), in its own shape."""
+def _column(buf: Replay, name: str) -> tuple[int, tuple]:
+    """(first column, shape) of field `name` in a row of `buf.steps`."""
     for n, start, shape in buf.columns:
         if n == name:
-            width = math.prod(shape)
-            return rows[..., start:start + width].reshape(rows.shape[:-1] + tuple(shape))
+            return start, tuple(shape)
     raise KeyError(name)
+
+
+def field(buf: Replay, name: str, rows: jax.Array) -> jax.Array:
+    """Field `name` of rows read from `buf.steps` (any leading index shape), in its own shape."""
+    start, shape = _column(buf, name)
+    return rows[..., start:start + math.prod(shape)].reshape(rows.shape[:-1] + shape)
 
 
 def _take(buf: Replay, name: str, ep: jax.Array, row: jax.Array) -> jax.Array:
     """Field `name` of rows `row` of episodes `ep`, read alone (one gather of its columns)."""
-    for n, start, shape in buf.columns:
-        if n == name:
-            x = buf.steps[ep, row, start:start + math.prod(shape)]
-            return x.reshape(x.shape[:-1] + tuple(shape))
-    raise KeyError(name)
+    start, shape = _column(buf, name)
+    x = buf.steps[ep, row, start:start + math.prod(shape)]
+    return x.reshape(x.shape[:-1] + shape)
 
 
 def pack(buf: Replay, fields: Dict[str, jax.Array], lead: int) -> jax.Array:
@@ -104,11 +109,9 @@ def init_replay(capacity: int, horizon: int, obs_dim: int, act_dim: int, z_dim: 
     )
 
 
-def checkpoint_upgrade(buf: Replay, prefix: str = "buf"):
+def checkpoint_upgrade(buf: Replay, prefix: str = "buf") -> Upgrade:
     """The `checkpoint.Upgrade` that builds `steps` from a checkpoint of the layout with a leaf per field
     (`<prefix>.obs`, `.action`, `.feats.<name>`), for a buffer of `buf`'s shape (leading run axes kept)."""
-    from hasd_jax.checkpoint import Upgrade
-
     names = [name for name, _, _ in buf.columns]
     sources = tuple(f"{prefix}.{n}" if n in ("obs", "action") else f"{prefix}.feats.{n}" for n in names)
 
