@@ -5,8 +5,8 @@ A state is stored as a flat dict {leaf name: array}, the name being the leaf's p
 name, so the order of a state's fields is free to change. A checkpoint of format 1 (leaves by
 position, written before names) is refused with one error naming its format.
 
-A leaf this code keeps where an older layout kept several (the replay buffer's fields, now one array)
-is rebuilt from those by an `Upgrade` the caller passes, so such a checkpoint still resumes.
+A leaf that another layout stores as several (the replay buffer's fields, a leaf each) is rebuilt
+from those by an `Upgrade` the caller passes, so such a checkpoint resumes.
 
 Orbax writes to a temporary folder and renames it when complete, so a kill never leaves a partial
 checkpoint that looks finished. Zero-size leaves (MJX's Data has some) are not stored (orbax refuses

@@ -6,9 +6,9 @@ is obs[ep, t + 1], which also keeps the pre-reset observation for bootstrapping 
 Query segments are slices [u, u + seg) of one episode, so they can never cross episodes.
 
 Everything a step writes (the next observation, the action and the teacher's features) lies side by
-side in one row of `steps`, so a step is one write into the buffer, where a field apiece costs a GPU
-kernel launch each (`benchmarks.gpu_kernels`: 9 launches to 1). A transition's fields are still read
-one gather each: reading whole rows changes how XLA's CPU code rounds the φ loss.
+side in one row of `steps`, so a step is one write into the buffer (one GPU kernel launch, where a
+field apiece would cost 9; `benchmarks.gpu_kernels`). A transition's fields are read one gather
+each: reading whole rows changes how XLA's CPU code rounds the φ loss.
 """
 from __future__ import annotations
 

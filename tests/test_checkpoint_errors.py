@@ -118,8 +118,8 @@ def test_format_and_layout_problems_are_checkpoint_errors(tmp_path):
 
 
 def test_a_checkpoint_of_the_buffer_with_a_leaf_per_field_resumes(tmp_path):
-    """A checkpoint whose replay buffer kept obs, action and each feature as leaves of their own (the
-    layout before one row per step) restores into today's buffer, every value in its place."""
+    """A checkpoint whose replay buffer holds obs, action and each feature as leaves of their own
+    restores into the one-row-per-step buffer, every value in its place."""
     import jax
 
     from hasd_jax import replay
