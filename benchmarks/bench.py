@@ -57,7 +57,7 @@ def bare_tqc_loop(cfg, obs_dim: int, act_dim: int, runs: int, updates: int):
                 s, batch, rewards, jax.random.split(k, runs))
             return s, None
 
-        return jax.lax.scan(body, sac, jax.random.split(key, steps))[0], batch, rewards
+        return jax.lax.scan(body, sac, jax.random.split(key, steps))[0]
 
     return loop, (sac, batch, rewards), steps * U * runs
 

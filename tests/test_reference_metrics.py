@@ -26,13 +26,11 @@ def load_reference_module():
 def check_case(name: str, tmp_path) -> None:
     """Bit for bit on the machine the reference was made on; elsewhere each run's first chunk to 1e-4
     (make_reference's docstring says why), with a warning that says so."""
-    from tests.reference import machine
-
     ref_mod = load_reference_module()
     with open(ref_mod.REFERENCE) as f:
         ref = json.load(f)
     made_on = ref.get(ref_mod.MACHINE_KEY, {})
-    if made_on.get("id") != machine()["id"] and name not in ref_mod.LOOSE_CASES:
+    if not ref_mod.made_here(ref) and name not in ref_mod.LOOSE_CASES:
         pytest.skip(f"{name}: not the reference's machine ({made_on}) and its first chunk is too long to compare "
                     "here; the tiny cases check the same step (make_reference --rebase makes it exact here)")
     got = ref_mod.run_case(ref[name]["config"], str(tmp_path))

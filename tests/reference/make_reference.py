@@ -13,9 +13,9 @@ reference. Regenerate it (and say why in the commit) when a change is meant to a
 The file also records the machine it was made on (tests/reference `machine()`). On that kind of
 machine the test compares every value exactly; on another (a different CPU generation or jaxlib)
 the bits differ from the first update on, so it compares only each run's first chunk of the tiny
-cases (LOOSE_CASES), to a relative 1e-4, which still catches a change to the update rules. `--rebase` moves the reference to this
-machine without touching its configs: the way to follow CI onto new hardware.
-
+cases (LOOSE_CASES), to a relative 1e-4, which still catches a change to the update rules.
+`--rebase` moves the reference to this machine without touching its configs: the way to follow CI
+onto new hardware.
 """
 from __future__ import annotations
 
@@ -115,54 +115,53 @@ def renamed(ref: dict) -> dict:
     return {"chunks": chunks, "eval": ref["eval"]}
 
 
-def differences(want, got, path: str = "") -> list[str]:
-    """Every place where `got` differs from `want`, floats compared exactly (NaN equals NaN)."""
+def differences(want, got, path: str = "", rtol: float = 0.0) -> list[str]:
+    """Every place where `got` differs from `want`: floats exactly (NaN equals NaN), or to a relative
+    `rtol` when it is given."""
     if isinstance(want, dict) and isinstance(got, dict):
         out = [f"{path}/{k}: missing" for k in want if k not in got]
         out += [f"{path}/{k}: unexpected" for k in got if k not in want]
         for k in want:
             if k in got:
-                out += differences(want[k], got[k], f"{path}/{k}")
+                out += differences(want[k], got[k], f"{path}/{k}", rtol)
         return out
     if isinstance(want, list) and isinstance(got, list):
         if len(want) != len(got):
             return [f"{path}: {len(got)} entries, expected {len(want)}"]
-        return [d for i, (a, b) in enumerate(zip(want, got)) for d in differences(a, b, f"{path}[{i}]")]
-    if isinstance(want, float) and isinstance(got, float) and math.isnan(want) and math.isnan(got):
-        return []
+        return [d for i, (a, b) in enumerate(zip(want, got)) for d in differences(a, b, f"{path}[{i}]", rtol)]
+    if isinstance(want, float) and isinstance(got, float):
+        if math.isnan(want) and math.isnan(got):
+            return []
+        if rtol and math.isclose(want, got, rel_tol=rtol, abs_tol=1e-12):
+            return []
     if type(want) is not type(got) or want != got:
-        return [f"{path}: {got!r}, expected {want!r}"]
+        return [f"{path}: {got!r}, expected {want!r}" + (f" (rtol {rtol})" if rtol else "")]
     return []
 
 
 def first_chunk_differences(want: dict, got: dict, name: str, rtol: float = LOOSE_RTOL) -> list[str]:
-    """Where each run's first chunk differs by more than `rtol` (relative): the check on a machine other
-    than the reference's, where only the first chunk is close enough to compare."""
-    out = [f"{name}/chunks/{run}: missing" for run in want["chunks"] if run not in got["chunks"]]
-    for run, lines in want["chunks"].items():
-        if run not in got["chunks"]:
-            continue
-        if len(lines) != len(got["chunks"][run]):
-            out.append(f"{name}/chunks/{run}: {len(got['chunks'][run])} entries, expected {len(lines)}")
-            continue
-        a, b = lines[0], got["chunks"][run][0]
-        out += [f"{name}/chunks/{run}[0]/{k}: missing" for k in a if k not in b]
-        out += [f"{name}/chunks/{run}[0]/{k}: unexpected" for k in b if k not in a]
-        for k in a.keys() & b.keys():
-            x, y = a[k], b[k]
-            if isinstance(x, float) and isinstance(y, (int, float)):
-                if not (math.isnan(x) and math.isnan(y)) and not math.isclose(x, y, rel_tol=rtol, abs_tol=1e-12):
-                    out.append(f"{name}/chunks/{run}[0]/{k}: {y!r}, expected {x!r} (rtol {rtol})")
-            elif x != y:
-                out.append(f"{name}/chunks/{run}[0]/{k}: {y!r}, expected {x!r}")
-    return out
+    """`differences` of each run's first chunk to a relative `rtol`, and of the runs and their chunk
+    counts: the check on a machine other than the reference's, where only the first chunk is close
+    enough to compare."""
+    counts = [f"{name}/chunks/{run}: {len(got['chunks'][run])} entries, expected {len(lines)}"
+              for run, lines in want["chunks"].items()
+              if run in got["chunks"] and len(got["chunks"][run]) != len(lines)]
+    if counts:
+        return counts
+    first = lambda case: {f"{run}[0]": lines[0] for run, lines in case["chunks"].items() if lines}  # noqa: E731
+    return differences(first(want), first(got), f"{name}/chunks", rtol)
+
+
+def made_here(ref: dict) -> bool:
+    """Whether the reference file `ref` was made on this kind of machine (tests/reference `machine()`)."""
+    from tests.reference import machine
+
+    return ref.get(MACHINE_KEY, {}).get("id") == machine()["id"]
 
 
 def compare(ref: dict, name: str, got: dict) -> tuple[list[str], bool]:
     """(differences, exact): every value exactly on the reference's machine, else the first chunks."""
-    from tests.reference import machine
-
-    exact = ref.get(MACHINE_KEY, {}).get("id") == machine()["id"]
+    exact = made_here(ref)
     want = renamed(ref[name])
     return (differences(want, got, name) if exact else first_chunk_differences(want, got, name)), exact
 
@@ -190,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         with open(a.out) as f:
             ref = json.load(f)
         bad = []
-        exact = ref.get(MACHINE_KEY, {}).get("id") == machine()["id"]
+        exact = made_here(ref)
         for name in names if exact else [n for n in names if n in LOOSE_CASES]:
             with tempfile.TemporaryDirectory() as tmp:
                 got = run_case(ref[name]["config"], tmp)
@@ -203,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         with open(a.out) as f:
             ref = json.load(f)
     left = sorted(set(CASES) - set(names))
-    if ref and ref.get(MACHINE_KEY, {}).get("id") != machine()["id"] and left:
+    if ref and not made_here(ref) and left:
         print(f"error: the reference was made on another machine; rewrite every case (left out: {', '.join(left)})",
               file=sys.stderr)
         return 2
