@@ -1,8 +1,8 @@
 """Wall-clock to reach a reference preset's skill quality, from learning curves (e.g. the fast preset against paper).
 
 Each group must have been trained with `--set curve_skills=N`, so every chunk's metrics.jsonl line
-carries `curve_coverage`, `curve_alignment_norm` and `train_s` (cumulative training seconds,
-compiles included). The target of a run is the reference group's same-named run at its last line;
+carries `curve_coverage`, `curve_alignment_norm`, `train_s` (cumulative training seconds, compiles
+excluded) and `compile_s` (the compiles, reported beside it). The target of a run is the reference group's same-named run at its last line;
 a group reaches it at the first line whose coverage is within `--tolerance` of the target's and
 whose alignment_norm is too (or above). Writes curves.csv, time_to_quality.csv and curves.png.
 
@@ -31,7 +31,8 @@ def read_curve(run_dir: str) -> list[dict]:
     path = run.metrics
     if not os.path.exists(path):
         raise ValueError(f"no metrics in {run_dir}")
-    out = [{k: rec[k] for k in CURVE_KEYS} for rec in run.read_metrics() if all(k in rec for k in CURVE_KEYS)]
+    out = [{**{k: rec[k] for k in CURVE_KEYS}, "compile_s": rec.get("compile_s", 0.0)}
+           for rec in run.read_metrics() if all(k in rec for k in CURVE_KEYS)]
     if not out:
         raise ValueError(f"{path} has no learning-curve lines: train with --set curve_skills=N")
     return out
@@ -70,6 +71,7 @@ def compare(groups: dict[str, str], reference: str, tolerance: float = 0.1) -> t
                 "reached_step": hit["step"] if hit else None, "reached_train_s": hit["train_s"] if hit else None,
                 "final_step": runs[run][-1]["step"], "final_coverage": runs[run][-1]["curve_coverage"],
                 "final_alignment_norm": runs[run][-1]["curve_alignment_norm"], "final_train_s": runs[run][-1]["train_s"],
+                "compile_s": runs[run][-1]["compile_s"],
                 "speedup_vs_reference": (t_ref["train_s"] / hit["train_s"]) if hit and t_ref else None,
             })
     return curve_rows, ttq
@@ -89,7 +91,7 @@ def curves_figure(path: str, curve_rows: list[dict]) -> None:
                 continue
             axes[i, 0].plot([r["train_s"] for r in rows], [r["curve_coverage"] for r in rows], "o-", ms=3, label=g)
             axes[i, 1].plot([r["step"] for r in rows], [r["curve_coverage"] for r in rows], "o-", ms=3, label=g)
-        axes[i, 0].set_xlabel("training seconds (compiles included)")
+        axes[i, 0].set_xlabel("training seconds (compiles excluded)")
         axes[i, 1].set_xlabel("env steps")
         for ax in axes[i]:
             ax.set_ylabel(f"{run}: coverage (bins)")

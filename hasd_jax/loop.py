@@ -36,9 +36,10 @@ class Chunk:
     index: int  # chunks run by this call, this one excluded
     states: Any
     log: dict  # `scan.summarise`'s per-run means of the chunk's metrics
-    seconds: float  # the chunk's wall time
+    seconds: float  # the chunk's wall time, its compile excluded
     # per run, the chunk's episode ends: {"env_step": [...], "episode_return": [...], "episode_cost": [...]}
     episodes: list[dict] = dataclasses.field(default_factory=list)
+    compile_seconds: float = 0.0  # compiling this chunk's program, where this call compiled it first
 
     def env_steps(self, trainer: Any) -> int:
         return self.step * trainer.cfg.num_envs
@@ -61,13 +62,23 @@ def run_chunks(trainer: Any, chunk: Callable, states: Any, step: int, hooks: Seq
                stop_after_chunks: int | None = None) -> tuple[Any, int]:
     """Run `chunk` (a trainer's jitted chunk) from scan step `step` to the run's end, or for
     `stop_after_chunks` chunks; returns the states and the scan step reached. `trainer` gives
-    `total_steps`, `next_chunk(step)` and `cfg.num_envs` (env steps per scan step)."""
-    index = 0
+    `total_steps`, `next_chunk(step)` and `cfg.num_envs` (env steps per scan step).
+
+    A jitted `chunk` is compiled ahead of each new length and timed apart (`Chunk.compile_seconds`),
+    so a chunk's `seconds` are training alone: a time to a quality then does not depend on how long
+    XLA took, which varies by card and cache far more than the step does."""
+    index, compiled = 0, set()
     try:
         while step < trainer.total_steps:
             for h in hooks:
                 states = h.before(step, states)
             n = trainer.next_chunk(step)
+            compile_seconds = 0.0
+            if n not in compiled and hasattr(chunk, "lower"):
+                t0 = time.time()
+                chunk.lower(states, step, n).compile()  # the call below finds it in jit's cache
+                compile_seconds = time.time() - t0
+            compiled.add(n)
             t0 = time.time()
             states, m = chunk(states, step, n)
             jax.block_until_ready(states)
@@ -75,7 +86,7 @@ def run_chunks(trainer: Any, chunk: Callable, states: Any, step: int, hooks: Seq
             step += n
             done = Chunk(step=step, length=n, index=index, states=states,
                          log=summarise(m, step * trainer.cfg.num_envs), seconds=seconds,
-                         episodes=episode_ends(m, step - n, trainer.cfg.num_envs))
+                         episodes=episode_ends(m, step - n, trainer.cfg.num_envs), compile_seconds=compile_seconds)
             for h in hooks:
                 h.after(done)
             index += 1
@@ -162,15 +173,21 @@ class NanGuard(Hook):
         raise RunFailed(f"training stopped at step {at}: {bad}; last good checkpoint kept in {self.checkpoints}")
 
 
+# metrics.jsonl keys that time the machine, not the training: two runs of one config differ in them alone
+WALL_CLOCK_KEYS = ("sps", "train_s", "compile_s")
+
+
 @dataclasses.dataclass
 class MetricsLog(Hook):
     """One metrics.jsonl line per run and chunk: the chunk's means, env-steps/s, the cumulative
-    training seconds, the learning curve (`curve`) and the reward model's state."""
+    training and compile seconds (`train_s` excludes compiles, `compile_s` counts them), the learning
+    curve (`curve`) and the reward model's state."""
 
     trainer: Trainer
     runs: Sequence[RunPaths]  # those this process writes (none on other processes)
     curve: Callable[[Any], list[dict] | None] | None = None
     train_s: float = 0.0  # training seconds before this call (a resumed run's)
+    compile_s: float = 0.0  # compile seconds before this call
     sps: float = dataclasses.field(default=0.0, init=False)
     records: list[dict] = dataclasses.field(default_factory=list, init=False)  # the last chunk's lines, per run
 
@@ -178,6 +195,7 @@ class MetricsLog(Hook):
         self.records = []
         self.sps = chunk.length * self.trainer.cfg.num_envs / chunk.seconds
         self.train_s += chunk.seconds
+        self.compile_s += chunk.compile_seconds
         curves = self.curve(chunk.states) if self.curve is not None else None  # collective where sharded
         reward = chunk.states.reward
         if reward is not None and sharding.is_sharded(reward.sessions):
@@ -186,6 +204,7 @@ class MetricsLog(Hook):
             rec = {k: (v[i] if isinstance(v, list) else v) for k, v in chunk.log.items()}
             rec["sps"] = self.sps
             rec["train_s"] = self.train_s
+            rec["compile_s"] = self.compile_s
             if curves is not None:
                 rec.update(curves[i])
             if reward is not None:

@@ -194,7 +194,7 @@ def curves_figure(path: str, logs: Sequence[dict], keys: Sequence[str] = ("episo
 
 
 # metrics.jsonl keys (prefixes) measured once at a chunk's end rather than averaged over it
-AT_CHUNK_END = ("curve_", "reward_sessions", "reward_accuracy", "reward_labels", "train_s")
+AT_CHUNK_END = ("curve_", "reward_sessions", "reward_accuracy", "reward_labels", "train_s", "compile_s")
 
 
 def _steps_text(v: float, _pos=None) -> str:

@@ -135,7 +135,7 @@ def train_group(group: RunDir | str, cfg: TrainConfig | None = None, resume: boo
     if shards is not None and trainer.human and (shards.padded != shards.runs or jax.process_count() > 1):
         raise ConfigError("TEACHER=human with --devices needs one process and a run count divisible by the devices")
     runs = [rd.run(r["name"]) for r in table] if writer else []
-    step, states, train_s = 0, None, 0.0
+    step, states, train_s, compile_s = 0, None, 0.0, 0.0
     if resume:
         restored = restore_states(rd, trainer, init, inputs, shards)
         if restored is not None:
@@ -147,11 +147,12 @@ def train_group(group: RunDir | str, cfg: TrainConfig | None = None, resume: boo
                 run.truncate_metrics(env_steps)
             last = rd.run(table[0]["name"]).read_metrics()
             train_s = float(last[-1].get("train_s", 0.0)) if last else 0.0
+            compile_s = float(last[-1].get("compile_s", 0.0)) if last else 0.0
     sharding.write_record(rd.sharding_record, shards)
     if states is None:
         states = init(inputs)
     log = loop.MetricsLog(trainer, runs, evaluate.learning_curve(trainer, table) if cfg.curve_skills else None,
-                          train_s)
+                          train_s, compile_s)
     hooks: list[loop.Hook] = [loop.HumanSessions(trainer, human)] if trainer.human else []
     hooks += [loop.NanGuard(trainer, runs, rd.checkpoints), log]
     if logger == "tensorboard":

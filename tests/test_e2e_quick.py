@@ -77,6 +77,8 @@ def test_quick_lsd_and_hasd(tmp_path):
     assert len(lsd_lines) == 4 and lsd_lines[-1]["step"] == 100_000  # chunks end on whole episodes
     assert all(isinstance(l["curve_coverage"], int) and 0 <= l["curve_alignment_norm"] <= 1.5 for l in lsd_lines)
     assert np.all(np.diff([l["train_s"] for l in lsd_lines]) > 0)
+    # compiles are counted apart: the first chunk's, and the shorter last chunk's
+    assert lsd_lines[0]["compile_s"] > 0 and np.all(np.diff([l["compile_s"] for l in lsd_lines]) >= 0)
     assert lsd_lines[-1]["curve_coverage"] > 3 * random_policy_coverage(100)
     # metrics are recomputable from rollouts.npz alone
     r = evaluate.load_rollouts(os.path.join(run, "eval", "rollouts.npz"))

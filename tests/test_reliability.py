@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hasd_jax import checkpoint, runner
+from hasd_jax import checkpoint, loop, runner
 from hasd_jax.rundir import RunDir
 from hasd_jax.overrides import parse_numbers, parse_overrides
 from hasd_jax.config import ConfigError, make_config
@@ -66,7 +66,7 @@ def test_resume_after_sigkill_is_exact(tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     ref_log = [json.loads(x) for x in open(tmp_path / "nav2d/hasd/ref/s0_a0.2/metrics.jsonl")]
     res_log = [json.loads(x) for x in open(group / "s0_a0.2" / "metrics.jsonl")]
-    drop = lambda rec: {k: v for k, v in rec.items() if k not in ("sps", "train_s")}  # noqa: E731  (wall clock)
+    drop = lambda rec: {k: v for k, v in rec.items() if k not in loop.WALL_CLOCK_KEYS}  # noqa: E731
     assert [drop(r) for r in ref_log] == [drop(r) for r in res_log]
 
 

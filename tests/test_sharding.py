@@ -31,12 +31,12 @@ STATE_TOL = 1e-2  # every state leaf, |a - b| / (1 + |a|) (phi's biases drift mo
 
 
 def _lines(group, run):
+    from hasd_jax.loop import WALL_CLOCK_KEYS  # imported here: jax is imported inside the tests
+
     out = []
     for line in open(os.path.join(group, run, "metrics.jsonl")):
         rec = json.loads(line)
-        rec.pop("sps")
-        rec.pop("train_s", None)  # wall clock, like sps
-        out.append(rec)
+        out.append({k: v for k, v in rec.items() if k not in WALL_CLOCK_KEYS})
     return out
 
 
