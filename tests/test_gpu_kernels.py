@@ -114,3 +114,44 @@ def test_packed_metrics_round_trip_through_a_scan():
     np.testing.assert_allclose(m["vec"], np.stack([t, -t], -1))
     np.testing.assert_allclose(m["nested"]["entropy"], t + 1)
     assert m["count"].dtype == jnp.int32 and m["count"].shape == (4, 3)
+
+
+def test_traffic_per_loop_body_known_answer():
+    """Bytes per launch: result and operands in full (a fusion of f32[4] from f32[4]: 32 B); a tuple result
+    counts each of its arrays; a called computation's launches count with its own operands' shapes."""
+    comps = gpu_kernels.computations(HLO)
+    from benchmarks.profile_step import op_scopes
+
+    assert gpu_kernels.traffic(comps, "body", op_scopes(HLO)) == {"act": 4 + 16 + 4 + 16, "critic_update": 32,
+                                                                  "copy": 32, "sample": 32}
+
+
+BUFFER = """HloModule b
+
+%body (p: (s32[], f32[1024], f32[4])) -> (s32[], f32[1024], f32[4]) {
+  %p = (s32[], f32[1024]{0}, f32[4]{0}) parameter(0)
+  %i = s32[] get-tuple-element(%p), index=0
+  %buf = f32[1024]{0} get-tuple-element(%p), index=1
+  %x = f32[4]{0} get-tuple-element(%p), index=2
+  %loop_gather_fusion = f32[4]{0} fusion(%buf, %i), kind=kLoop, calls=%g, metadata={op_name="jit(f)/while/body/sample/gather"}
+  %input_reduce_fusion = f32[] fusion(%buf), kind=kInput, calls=%r, metadata={op_name="jit(f)/while/body/critic_update/reduce_sum"}
+  %loop_dynamic_update_slice_fusion = f32[1024]{0} fusion(%buf, %x, %i), kind=kLoop, calls=%u, metadata={op_name="jit(f)/while/body/buffer_write/dynamic_update_slice"}
+  ROOT %t = (s32[], f32[1024]{0}, f32[4]{0}) tuple(%i, %loop_dynamic_update_slice_fusion, %loop_gather_fusion)
+}
+
+ENTRY %main (q: (s32[], f32[1024], f32[4])) -> (s32[], f32[1024], f32[4]) {
+  %q = (s32[], f32[1024]{0}, f32[4]{0}) parameter(0)
+  ROOT %w = (s32[], f32[1024]{0}, f32[4]{0}) while(%q), condition=%cond, body=%body
+}
+"""
+
+
+def test_traffic_counts_partial_reads_of_a_buffer():
+    """A gather reads of the 4 KB buffer what it returns (16 B, plus its 4 B index); a reduction reads all
+    of it; an in-place update moves its 16 B update and 4 B index twice, not the buffer."""
+    comps = gpu_kernels.computations(BUFFER)
+    from benchmarks.profile_step import op_scopes
+
+    assert gpu_kernels.traffic(comps, "body", op_scopes(BUFFER)) == {"sample": 16 + 16 + 4, "critic_update": 4 + 4096,
+                                                                    "buffer_write": 2 * (16 + 4)}
+    assert gpu_kernels.shape_bytes("(s32[], f32[256,75]{1,0}, pred[3])") == 4 + 4 * 256 * 75 + 3
