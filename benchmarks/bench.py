@@ -7,7 +7,7 @@ device they ran on. `make bench` runs the whole list in one process:
 - the bare-TQC ceiling and the full Nav2D HaSD step (paper preset) at 1, 5, 25 and 125 vmapped runs,
   with the state memory per run and the largest run batch that fits the card;
 - the same step through the general per-step path (per-step conds), for the gain of the episode scan;
-- the `fast` preset (16 envs per run, 4096 batch);
+- the `fast` preset (`presets.FAST_ENVS` envs per run, batches as many times larger);
 - Hazard-Room Point's full HaSD step (paper preset) at 1 and 256 envs per run.
 
     python -m benchmarks.bench --out results/bench/bench.json            # the full list (GPU)

@@ -3,7 +3,7 @@
 A peer figure: every row runs in the same process, so on the same card (or CPU) under the same XLA
 flags, at the paper's update-to-data ratio (4 gradient updates per scan step), batch 256 and 2x256
 networks, with 1 and 16 envs per scan step (`--envs`). The 16-env rows keep batch 256 and UTD 4 (the
-`paper` preset with `num_envs=16`, not the `fast` preset's 4096 batch), so one scan step collects 16
+`paper` preset with `num_envs=16`, not the `fast` preset with its larger batch), so one scan step collects 16
 transitions and makes 4 updates in every row. Rows:
 
 - `brax_sac`: `brax.training.agents.sac.train.train` on `envs_mjx.make("nav2d")` (its own wrappers,

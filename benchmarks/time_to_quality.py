@@ -7,7 +7,7 @@ a group reaches it at the first line whose coverage is within `--tolerance` of t
 whose alignment_norm is too (or above). Writes curves.csv, time_to_quality.csv and curves.png.
 
     python -m benchmarks.time_to_quality --groups fast=runs/nav2d/hasd/fast paper=runs/nav2d/hasd/paper \\
-        --reference paper --out results/nav2d_fast_vs_paper/fast-paper_480k-240k_1s_h200
+        --reference paper --out results/nav2d_fast_vs_paper/fast-paper_96k-72k_1s_h200
 """
 from __future__ import annotations
 

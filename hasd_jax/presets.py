@@ -4,7 +4,7 @@ TrainConfig fields (dotted keys, over the config's defaults) a preset sets for t
 their own tweaks (`Method.preset`).
 
 `paper` is the appendix's tables (SAC-TQC, LSD, RLHF) for Nav2D and for the Safety-Gymnasium rooms;
-`fast` is `paper` with 16 envs per run and the same gradient samples per env step; `quick` is what a
+`fast` is `paper` with many envs per run and the same gradient samples per env step; `quick` is what a
 2-core CPU trains in minutes and still shows the effects.
 """
 from __future__ import annotations
@@ -14,7 +14,12 @@ from typing import Any, Callable
 import envs_mjx
 
 PRESETS = ("quick", "paper", "fast")
-FAST_ENVS = 16  # envs per run in the `fast` preset
+# envs per run in the `fast` preset, by env family. Nav2D's 64 reach the paper preset's coverage 4.45x
+# sooner in training seconds on an H200 (results/nav2d_fast_vs_paper); past a few thousand samples an
+# update is bound by its memory traffic, which grows with the batch (docs/performance.md), so 64 envs ran
+# 3.3x the paper preset's env-steps/s, not 64x.
+# The rooms' 16 are the largest count trained there so far (results/hazard_room_point).
+FAST_ENVS = {"nav2d": 64, "rooms": 16}
 # The rooms cap MJX's line search at 8 steps (MuJoCo's default is 50). Under vmap each of the cap's steps
 # is computed even after the search converges (a lax.cond turned select), so the cap, not the need, sets
 # the cost; on CPU 8 gives the same trajectories bit for bit as 50 on every robot and in a box pushed in
@@ -51,20 +56,20 @@ def paper(env: str) -> dict[str, Any]:
 
 
 def fast(env: str) -> dict[str, Any]:
-    """`paper` with 16 envs per run and the same gradient samples per env step.
+    """`paper` with N envs per run (`FAST_ENVS`) and the same gradient samples per env step.
 
-    One scan step collects 16 transitions and still makes `utd` = 4 critic updates, each on a
-    16x larger batch (4096, the paper's 4 x 256 samples per env step), so a run needs 16x fewer
-    sequential steps; a 4096-batch step still costs 5.7x a 256-batch one on an H200 at Nav2D's
-    widths (measured: 2.8x the paper preset's env-steps/s, not 16x). Feedback schedule,
-    learning start and buffer size stay in env steps, as in `paper`. So does the entropy temperature's
-    schedule: Adam moves log(temperature) by about its lr per temperature step, and a fast run makes 16x
-    fewer of them per env step, so its temperature lr is 16x the paper's. Without that the policy stayed
-    near-uniform past 100K env steps (docs/fidelity.md, presets).
+    One scan step collects N transitions and still makes `utd` = 4 critic updates, each on an N x
+    larger batch (256 N, the paper's 4 x 256 samples per env step), so a run needs N x fewer
+    sequential steps. Feedback schedule, learning start and buffer size stay in env steps, as in
+    `paper`. So does the entropy temperature's schedule: Adam moves log(temperature) by about its lr
+    per temperature step, and a fast run makes N x fewer of them per env step, so its temperature lr
+    is N x the paper's. Without that the policy stayed near-uniform past 100K env steps
+    (docs/fidelity.md, presets).
     """
     base = paper(env)
-    base.update({"num_envs": FAST_ENVS, "chunk": base["chunk"] * 4,  # a chunk is seconds here: checkpoint less
-                 "sac.batch_size": 256 * FAST_ENVS, "sac.temperature_lr": base["sac.temperature_lr"] * FAST_ENVS})
+    n = FAST_ENVS["nav2d" if envs_mjx.family(env) == "nav2d" else "rooms"]
+    base.update({"num_envs": n, "chunk": base["chunk"] * 4,  # a chunk is seconds here: checkpoint less
+                 "sac.batch_size": 256 * n, "sac.temperature_lr": base["sac.temperature_lr"] * n})
     return base
 
 

@@ -2,6 +2,7 @@
 import pytest
 
 from hasd_jax.config import make_config
+from hasd_jax.presets import FAST_ENVS
 
 
 def _per_env_step(cfg):
@@ -14,7 +15,7 @@ def _per_env_step(cfg):
 @pytest.mark.parametrize("env", ["nav2d", "hazard_room_point", "push_room_ant"])
 def test_fast_keeps_the_paper_schedules_per_env_step(env):
     paper, fast = make_config(env, "hasd", "paper"), make_config(env, "hasd", "fast")
-    assert fast.num_envs == 16 and paper.num_envs == 1
+    assert fast.num_envs == FAST_ENVS["nav2d" if env == "nav2d" else "rooms"] > 1 and paper.num_envs == 1
     assert _per_env_step(fast) == pytest.approx(_per_env_step(paper))
     # the feedback schedule, learning start and networks are the paper's, in env steps
     assert (fast.feedback, fast.sac.learning_starts, fast.sac.hidden, fast.steps) == \
