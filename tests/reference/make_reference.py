@@ -28,7 +28,6 @@ import tempfile
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REFERENCE = os.path.join(HERE, "metrics.json")
-WALL_CLOCK = ("sps", "train_s")
 MACHINE_KEY = "machine"  # the top-level entry that is not a case
 LOOSE_RTOL = 1e-4
 # Metric keys renamed since the reference was written: compared under their names today.
@@ -95,6 +94,7 @@ def run_case(cfg_dict: dict, root: str) -> dict:
     """Train and evaluate one group from its stored config dict; its chunk lines and evaluations."""
     from hasd_jax import evaluate, runner
     from hasd_jax.config import config_from_dict
+    from hasd_jax.loop import WALL_CLOCK_KEYS
 
     cfg = config_from_dict(cfg_dict)
     rd = runner.create_group(cfg, root, "reference")
@@ -103,7 +103,8 @@ def run_case(cfg_dict: dict, root: str) -> dict:
     out = {"chunks": {}, "eval": {}}
     for r in rd.load()[1]:
         run = rd.run(r["name"])
-        out["chunks"][r["name"]] = [{k: v for k, v in rec.items() if k not in WALL_CLOCK} for rec in run.read_metrics()]
+        out["chunks"][r["name"]] = [{k: v for k, v in rec.items() if k not in WALL_CLOCK_KEYS}
+                                    for rec in run.read_metrics()]
         out["eval"][r["name"]] = run.read_eval()
     return out
 
