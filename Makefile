@@ -111,7 +111,7 @@ install-cuda-aot: install  ## JAX's CUDA plugin (this JAX's version) in .venv-cu
 	test -x $(CUDA_VENV)/bin/python || $(PY) -m venv $(CUDA_VENV)
 	$(CUDA_VENV)/bin/pip install -q -e . "jax[cuda12]==$$($(BIN)/python -c 'import jax; print(jax.__version__)')"
 
-gpu-kernels: install-cuda-aot  ## make gpu-kernels [ENV=nav2d METHOD=hasd PRESET=paper SEEDS=1]: GPU kernel launches per step vs bare TQC, no GPU needed
+gpu-kernels: install-cuda-aot  ## make gpu-kernels [ENV=nav2d METHOD=hasd PRESET=paper SEEDS=1]: GPU kernel launches and memory traffic per step vs bare TQC, no GPU needed
 	$(CUDA_VENV)/bin/python -m benchmarks.gpu_kernels --env $(ENV) --method $(METHOD) --runs $(SEEDS) \
 		--preset $(if $(filter command line,$(origin PRESET)),$(PRESET),paper) --out results/bench/gpu_kernels_$(ENV)_$(shell date +%Y%m%d).json
 
