@@ -21,8 +21,9 @@ It also estimates each scope's memory traffic, with no cache reuse: a launch rea
 writes its result at their full shapes, except where it reads an operand in part: an in-place update
 (a dynamic-update-slice fusion, the buffer write) moves its update twice, and an operand 16x its
 launch's result or more that is not reduced (a gather or slice of the replay buffer) is read at the
-result's size (a reduction or a matrix product reads all of it). Divided by the card's bandwidth (the spec's), the update scopes' traffic bounds a block
-of updates from below once its batch is large enough that launches no longer set its time.
+result's size (a reduction or a matrix product reads all of it). Divided by the card's bandwidth
+(the spec's), the update scopes' traffic bounds a block of updates from below once its batch is
+large enough that launches no longer set its time.
 """
 from __future__ import annotations
 
