@@ -53,3 +53,19 @@ def test_bad_input_is_one_error_line(tmp_path, capsys):
     assert len(err) == 1 and "curve_skills" in err[0]
     assert ttq.main(["--groups", f"g={tmp_path / 'g'}", "--reference", "nope", "--out", str(tmp_path / "o")]) == 2
     assert "reference" in capsys.readouterr().err
+
+
+def test_compile_seconds_are_reported_beside_training_seconds(tmp_path):
+    """train_s leaves the compiles out; each row carries the run's compile_s (0 where a run logged none)."""
+    paper, fast = str(tmp_path / "paper"), str(tmp_path / "fast")
+    write_run(paper, "s0", [(100, 30, 300, 0.9)])
+    os.makedirs(os.path.join(fast, "s0"))
+    with open(os.path.join(fast, "s0", "metrics.jsonl"), "w") as f:
+        for step, s in ((100, 5), (200, 10)):
+            f.write(json.dumps({"step": step, "train_s": s, "compile_s": 70.0, "curve_coverage": 300,
+                                "curve_alignment_norm": 0.9}) + "\n")
+    curves, rows = ttq.compare({"paper": paper, "fast": fast}, "paper")
+    by = {r["group"]: r for r in rows}
+    assert by["fast"]["reached_train_s"] == 5 and by["fast"]["compile_s"] == 70.0
+    assert by["fast"]["speedup_vs_reference"] == pytest.approx(6.0) and by["paper"]["compile_s"] == 0.0
+    assert {c["compile_s"] for c in curves if c["group"] == "fast"} == {70.0}
