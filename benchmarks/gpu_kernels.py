@@ -246,6 +246,7 @@ def main(argv: list[str] | None = None) -> dict:
     steps = [r for r in full if "env_step" in r["by_scope"] and "critic_update" in r["by_scope"]]
     step = max(steps or full, key=lambda r: r["launches"])  # no scopes (older code): the largest body
     block = max(bare, key=lambda r: r["launches"])
+    bandwidth = memory_bandwidth(a.spec)  # bytes/s
     res = {"command": "python -m benchmarks.gpu_kernels " + " ".join(argv if argv is not None else sys.argv[1:]),
            "env": a.env, "method": a.method, "preset": a.preset, "runs": a.runs, "target": str(device),
            "spec": a.spec, "jax": jax.__version__,
@@ -262,9 +263,9 @@ def main(argv: list[str] | None = None) -> dict:
            "bare_traffic_mb_by_scope": block["traffic_mb_by_scope"],
            "update_traffic_mb_per_step": step["update_traffic_mb"],
            "bare_traffic_mb_per_block": block["update_traffic_mb"],
-           "memory_bandwidth_gb_s": memory_bandwidth(a.spec) / 1e9,
-           "update_byte_bound_ms_per_step": step["update_traffic_mb"] * 2**20 / memory_bandwidth(a.spec) * 1e3,
-           "bare_byte_bound_ms_per_block": block["update_traffic_mb"] * 2**20 / memory_bandwidth(a.spec) * 1e3,
+           "memory_bandwidth_gb_s": bandwidth / 1e9,
+           "update_byte_bound_ms_per_step": step["update_traffic_mb"] * 2**20 / bandwidth * 1e3,
+           "bare_byte_bound_ms_per_block": block["update_traffic_mb"] * 2**20 / bandwidth * 1e3,
            "all_loops": {"full": full, "bare": bare}}
     inner = (f" ({step['launches']} in its body, inner loops {step['inner_loop_iterations']} iterations)"
              if step["inner_loop_iterations"] else "")

@@ -2,9 +2,9 @@
 
 Each group must have been trained with `--set curve_skills=N`, so every chunk's metrics.jsonl line
 carries `curve_coverage`, `curve_alignment_norm`, `train_s` (cumulative training seconds, compiles
-excluded) and `compile_s` (the compiles, reported beside it). The target of a run is the reference group's same-named run at its last line;
-a group reaches it at the first line whose coverage is within `--tolerance` of the target's and
-whose alignment_norm is too (or above). Writes curves.csv, time_to_quality.csv and curves.png.
+excluded) and `compile_s` (the compiles, reported beside it). The target of a run is the reference
+group's same-named run at its last line; a group reaches it at the first line whose coverage is
+within `--tolerance` of the target's and whose alignment_norm is too (or above). Writes curves.csv, time_to_quality.csv and curves.png.
 
     python -m benchmarks.time_to_quality --groups fast=runs/nav2d/hasd/fast paper=runs/nav2d/hasd/paper \\
         --reference paper --out results/nav2d_fast_vs_paper/fast-paper_96k-72k_1s_h200
