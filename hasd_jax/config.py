@@ -52,6 +52,9 @@ class SACConfig:
     # the quantile loss's gradient: "autodiff", or "fused" (tqc.quantile_huber_loss_fused: the same
     # gradient written out, which stores no pairwise tensor on GPU; untimed there, slower on CPU)
     quantile_loss: str = "autodiff"
+    # the dtype the actor's and critics' hidden layers compute in: "float32", or "bfloat16" (parameters,
+    # gradients, Adam and the outputs stay float32; about 40 % fewer bytes per update at large batches)
+    hidden_dtype: str = "float32"
 
     @property
     def effective_temperature_lr(self) -> float:
@@ -475,6 +478,8 @@ def validate(cfg: TrainConfig) -> None:
     _check(0 < s.tau <= 1, "sac.tau must be in (0, 1]")
     _check(s.quantile_loss in ("autodiff", "fused"),
            f"sac.quantile_loss must be 'autodiff' or 'fused', got {s.quantile_loss!r}")
+    _check(s.hidden_dtype in ("float32", "bfloat16"),
+           f"sac.hidden_dtype must be 'float32' or 'bfloat16', got {s.hidden_dtype!r}")
     for name in ("critic_lr", "actor_lr"):
         _check(getattr(s, name) > 0, f"sac.{name} must be positive")
     _check(s.temperature_lr is None or s.temperature_lr > 0,

@@ -6,7 +6,7 @@ fused matmul per layer instead of N small ones; `flat_adam` does the same for th
 """
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import flax.linen as nn
 import jax
@@ -17,15 +17,23 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
 class MLP(nn.Module):
+    """`hidden_dtype` (None: the parameters' float32) is the dtype the hidden layers compute and keep their
+    activations in; the output layer computes in float32 from them. bfloat16 halves the bytes a large
+    batch moves through the hidden layers (the update's main traffic; docs/performance.md) while the
+    parameters, their gradients and Adam stay float32."""
+
     hidden: Sequence[int]
     out: int
     activation: Callable = nn.relu
     out_activation: Callable | None = None
+    hidden_dtype: Any = None
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         for h in self.hidden:
-            x = self.activation(nn.Dense(h)(x))
+            x = self.activation(nn.Dense(h, dtype=self.hidden_dtype)(x))
+        if self.hidden_dtype is not None:
+            x = x.astype(jnp.float32)
         x = nn.Dense(self.out)(x)
         return self.out_activation(x) if self.out_activation is not None else x
 
@@ -35,10 +43,11 @@ class Actor(nn.Module):
 
     hidden: Sequence[int]
     action_size: int
+    hidden_dtype: Any = None  # MLP's
 
     @nn.compact
     def __call__(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-        out = MLP(self.hidden, 2 * self.action_size)(x)
+        out = MLP(self.hidden, 2 * self.action_size, hidden_dtype=self.hidden_dtype)(x)
         mean, log_std = jnp.split(out, 2, axis=-1)
         # Smooth squash of log_std into its range (as SAC implementations do), keeps gradients.
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (jnp.tanh(log_std) + 1.0)
@@ -66,6 +75,7 @@ class Ensemble(nn.Module):
     activation: Callable = nn.relu
     out_activation: Callable | None = None
     per_member_inputs: bool = False  # True: x has a leading (num,) axis, one input per member
+    hidden_dtype: Any = None  # MLP's
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -77,12 +87,12 @@ class Ensemble(nn.Module):
             out_axes=0,
             axis_size=self.num,
         )
-        return vmapped(self.hidden, self.out, self.activation, self.out_activation)(x)
+        return vmapped(self.hidden, self.out, self.activation, self.out_activation, self.hidden_dtype)(x)
 
 
-def critic_ensemble(num: int, hidden: Sequence[int], quantiles: int) -> Ensemble:
+def critic_ensemble(num: int, hidden: Sequence[int], quantiles: int, hidden_dtype: Any = None) -> Ensemble:
     """TQC critics: `num` nets, each returning `quantiles` atoms of Z(s, a)."""
-    return Ensemble(num=num, hidden=tuple(hidden), out=quantiles)
+    return Ensemble(num=num, hidden=tuple(hidden), out=quantiles, hidden_dtype=hidden_dtype)
 
 
 def reward_ensemble(num: int, hidden: Sequence[int], per_member_inputs: bool = False) -> Ensemble:

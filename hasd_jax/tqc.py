@@ -46,9 +46,10 @@ class SACModules:
 
 def make_sac(cfg, action_size: int) -> SACModules:
     """Modules and optimisers from a SACConfig."""
+    hidden_dtype = None if cfg.hidden_dtype == "float32" else jnp.dtype(cfg.hidden_dtype)
     return SACModules(
-        actor=networks.Actor(tuple(cfg.hidden), action_size),
-        critic=networks.critic_ensemble(cfg.n_critics, cfg.hidden, cfg.n_quantiles),
+        actor=networks.Actor(tuple(cfg.hidden), action_size, hidden_dtype),
+        critic=networks.critic_ensemble(cfg.n_critics, cfg.hidden, cfg.n_quantiles, hidden_dtype),
         target_entropy=-float(action_size),
         keep=cfg.n_critics * cfg.n_quantiles - cfg.drop_per_net * cfg.n_critics,
         fused_loss=cfg.quantile_loss == "fused",

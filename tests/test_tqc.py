@@ -178,6 +178,39 @@ def test_config_picks_the_quantile_loss_and_rejects_others():
         make_config("nav2d", "hasd", "quick", **{"sac.quantile_loss": "exact"})
 
 
+def test_bfloat16_hidden_layers_keep_float32_parameters_and_outputs():
+    """`sac.hidden_dtype="bfloat16"`: the actor's and critics' hidden layers compute in bfloat16 (their
+    matmuls take bfloat16 operands), while parameters, Adam's moments, the atoms and the actions stay
+    float32; a critic step moves the parameters as the float32 step does, to bfloat16's precision, and
+    the float32 setting computes no bfloat16 at all. Any other dtype is one clear config error."""
+    k = jax.random.split(jax.random.PRNGKey(5), 5)
+    obs, nxt = jax.random.normal(k[0], (64, 4)), jax.random.normal(k[1], (64, 4))
+    act, r = jax.random.uniform(k[2], (64, 2), minval=-1, maxval=1), jax.random.normal(k[3], (64,))
+    out = {}
+    for dtype in ("float32", "bfloat16"):
+        cfg = SACConfig(hidden=(32, 32), hidden_dtype=dtype)
+        m = tqc.make_sac(cfg, 2)
+        s = tqc.init_sac(m, cfg, jax.random.PRNGKey(0), 4, 2)
+        jaxpr = str(jax.make_jaxpr(lambda s: tqc.critic_update(m, cfg, s, obs, act, r, nxt, jnp.full((64,), 0.99), k[4]))(s))
+        assert ("bf16" in jaxpr) == (dtype == "bfloat16")
+        s2, loss = tqc.critic_update(m, cfg, s, obs, act, r, nxt, jnp.full((64,), 0.99), k[4])
+        atoms = m.critic.apply(s2.critic, jnp.concatenate([obs, act], -1))
+        mean, _ = m.actor.apply(s2.actor, obs)
+        assert atoms.dtype == mean.dtype == loss.dtype == jnp.float32
+        floats = {x.dtype for x in jax.tree.leaves((s2.critic, s2.critic_opt, s2.actor)) if x.dtype != jnp.int32}
+        assert floats == {jnp.dtype(jnp.float32)}  # (Adam's step count is int32)
+        out[dtype] = (s, s2, loss)
+    (s, f32, loss32), (_, b16, loss16) = out["float32"], out["bfloat16"]
+    np.testing.assert_allclose(float(loss16), float(loss32), rtol=2e-2)
+    for p0, a, b in zip(jax.tree.leaves(s.critic), jax.tree.leaves(f32.critic), jax.tree.leaves(b16.critic)):
+        step32, step16 = np.asarray(a - p0), np.asarray(b - p0)
+        assert np.abs(step32).max() > 0
+        # Adam's first step is lr * sign(g) where g is clear of zero: the same direction almost everywhere
+        assert np.mean(np.sign(step16) == np.sign(step32)) > 0.9
+    with pytest.raises(ConfigError, match="hidden_dtype"):
+        make_config("nav2d", "hasd", "quick", **{"sac.hidden_dtype": "float16"})
+
+
 def test_flat_adam_is_adam_element_for_element():
     """The step's optimiser ravels a network's leaves into one vector (one kernel on a GPU instead of
     one per leaf); its updates are Adam's on every leaf, over several steps of changing gradients."""
