@@ -121,7 +121,7 @@ experiment: install  ## make experiment NAME=nav2d_alpha SCALE=smoke|quick|fast|
 		$(if $(ROBOTS),--robots $(ROBOTS)) $(if $(BUDGETS),--budgets $(BUDGETS)) $(if $(METHODS),--methods $(METHODS)) \
 		$(if $(STORED),--stored-evals)
 
-report: install  ## docs/results.md from the committed results/*/*/ (manifest.json, CSV, JSON, figures); rerun after adding a result
+report: install  ## docs/results.md and docs/performance.md from the committed results/*/*/ (manifest.json, CSV, JSON, figures); rerun after adding a result
 	$(BIN)/python -m experiments report
 
 label: install  ## make label RUN=runs/nav2d/hasd/<name>/<run> [PORT=8765 ANNOTATOR=me]

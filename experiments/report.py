@@ -1,4 +1,5 @@
-"""`make report`: docs/results.md from the committed results alone.
+"""`make report`: docs/results.md from the committed results alone, and the pages of docs/templates/
+(docs/performance.md) with their numbers filled from the same results (`experiments.docs_template`).
 
 Every result folder is `results/<experiment>/<name>/` with a `manifest.json` (the command, the commit of
 the code, the date, the device, the preset, steps and seeds). The report is a pure function of those
@@ -7,8 +8,8 @@ files, every figure is linked, and the paper-claims table (`experiments.paper_cl
 the same CSVs (read through `experiments.results_io`). Nothing is typed in by hand, so `tests/test_report.py` can check that the committed
 docs/results.md is what this module writes now.
 
-    python -m experiments report                 # writes docs/results.md (make report)
-    python -m experiments report --check         # exit 1 if docs/results.md is not current
+    python -m experiments report                 # writes docs/results.md and the docs/templates/ pages (make report)
+    python -m experiments report --check         # exit 1 if one of them is not current
     python -m experiments report --manifest results/<experiment>/<name> --device "NVIDIA H100 80GB HBM3"
 
 A manifest's optional keys: `notes` (short statements about the result), `tables` (extra tables; see
@@ -25,7 +26,7 @@ import subprocess
 import sys
 from typing import Any, Mapping, Sequence
 
-from experiments import common, paper_claims
+from experiments import common, docs_template, paper_claims
 from experiments.results_io import (REQUIRED, RESULTS, ManifestError, anchor, dig, fmt, folder_id,  # noqa: F401
                                     load_manifest, manifest_problems, md_table, parse_cell, read_csv, read_json,
                                     result_folders)
@@ -274,19 +275,21 @@ def main(argv: list[str] | None = None, prog: str = "experiments") -> int:
                 p.error("--manifest needs --device")
             print(json.dumps(write_manifest(a.manifest, a.device, a.command), indent=2))
             return 0
-        text = render_report(a.results, os.path.dirname(a.out) or ".")
+        docs = os.path.dirname(a.out) or "."
+        # every page is rendered before any is written: a bad template or manifest leaves the docs as they were
+        texts = {a.out: render_report(a.results, docs), **docs_template.pages(a.results, docs=docs)}
     except ManifestError as e:
         return common.error(e)
     if a.check:
-        current = open(a.out).read() if os.path.isfile(a.out) else ""
-        if current != text:
-            print(f"error: {a.out} is not current; run `make report`", file=sys.stderr)
-            return 1
-        return 0
-    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
-    with open(a.out, "w") as f:
-        f.write(text)
-    print(f"wrote {a.out}")
+        stale = [p for p, text in texts.items() if (open(p).read() if os.path.isfile(p) else "") != text]
+        for p in stale:
+            print(f"error: {p} is not current; run `make report`", file=sys.stderr)
+        return 1 if stale else 0
+    for p, text in texts.items():
+        os.makedirs(os.path.dirname(p) or ".", exist_ok=True)
+        with open(p, "w") as f:
+            f.write(text)
+        print(f"wrote {p}")
     return 0
 
 

@@ -152,11 +152,14 @@ def md_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> list[str]:
 
 
 def dig(d: Any, path: str) -> Any:
-    """`a.b.c` into nested dicts; None where a key is missing."""
+    """`a.b.c` into nested dicts, a number part indexing a list (`rows.0.x`); None where a key is missing."""
     for part in path.split("."):
-        if not isinstance(d, dict) or part not in d:
+        if isinstance(d, list) and part.isdigit() and int(part) < len(d):
+            d = d[int(part)]
+        elif isinstance(d, dict) and part in d:
+            d = d[part]
+        else:
             return None
-        d = d[part]
     return d
 
 
