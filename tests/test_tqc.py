@@ -158,19 +158,25 @@ def test_fused_gradient_loss_equals_autodiff():
             np.testing.assert_allclose(np.asarray(c), np.asarray(a), rtol=1e-4, atol=1e-8)
 
 
+def _critic_batch(seed: int, n: int):
+    """A random critic-step batch of n transitions (obs dim 4, action dim 2) and the step's key."""
+    k = jax.random.split(jax.random.PRNGKey(seed), 5)
+    obs, nxt = jax.random.normal(k[0], (n, 4)), jax.random.normal(k[1], (n, 4))
+    act, r = jax.random.uniform(k[2], (n, 2), minval=-1, maxval=1), jax.random.normal(k[3], (n,))
+    return obs, act, r, nxt, k[4]
+
+
 def test_config_picks_the_quantile_loss_and_rejects_others():
     """`sac.quantile_loss="fused"` runs the fused-gradient loss in the critic step, with the same
     result as autodiff's; any other name is one clear config error."""
-    k = jax.random.split(jax.random.PRNGKey(4), 5)
-    obs, nxt = jax.random.normal(k[0], (32, 4)), jax.random.normal(k[1], (32, 4))
-    act, r = jax.random.uniform(k[2], (32, 2), minval=-1, maxval=1), jax.random.normal(k[3], (32,))
+    obs, act, r, nxt, key = _critic_batch(4, 32)
     out = {}
     for form in ("autodiff", "fused"):
         cfg = SACConfig(hidden=(32, 32), quantile_loss=form)
         m = tqc.make_sac(cfg, 2)
         assert m.fused_loss == (form == "fused")
         s = tqc.init_sac(m, cfg, jax.random.PRNGKey(0), 4, 2)
-        out[form] = tqc.critic_update(m, cfg, s, obs, act, r, nxt, jnp.full((32,), 0.99), k[4])
+        out[form] = tqc.critic_update(m, cfg, s, obs, act, r, nxt, jnp.full((32,), 0.99), key)
     np.testing.assert_allclose(float(out["fused"][1]), float(out["autodiff"][1]), rtol=1e-6)
     for a, c in zip(jax.tree.leaves(out["autodiff"][0].critic), jax.tree.leaves(out["fused"][0].critic)):
         np.testing.assert_allclose(np.asarray(c), np.asarray(a), rtol=1e-4, atol=1e-6)
@@ -183,17 +189,15 @@ def test_bfloat16_hidden_layers_keep_float32_parameters_and_outputs():
     matmuls take bfloat16 operands), while parameters, Adam's moments, the atoms and the actions stay
     float32; a critic step moves the parameters as the float32 step does, to bfloat16's precision, and
     the float32 setting computes no bfloat16 at all. Any other dtype is one clear config error."""
-    k = jax.random.split(jax.random.PRNGKey(5), 5)
-    obs, nxt = jax.random.normal(k[0], (64, 4)), jax.random.normal(k[1], (64, 4))
-    act, r = jax.random.uniform(k[2], (64, 2), minval=-1, maxval=1), jax.random.normal(k[3], (64,))
+    obs, act, r, nxt, key = _critic_batch(5, 64)
     out = {}
     for dtype in ("float32", "bfloat16"):
         cfg = SACConfig(hidden=(32, 32), hidden_dtype=dtype)
         m = tqc.make_sac(cfg, 2)
         s = tqc.init_sac(m, cfg, jax.random.PRNGKey(0), 4, 2)
-        jaxpr = str(jax.make_jaxpr(lambda s: tqc.critic_update(m, cfg, s, obs, act, r, nxt, jnp.full((64,), 0.99), k[4]))(s))
-        assert ("bf16" in jaxpr) == (dtype == "bfloat16")
-        s2, loss = tqc.critic_update(m, cfg, s, obs, act, r, nxt, jnp.full((64,), 0.99), k[4])
+        step = lambda s: tqc.critic_update(m, cfg, s, obs, act, r, nxt, jnp.full((64,), 0.99), key)  # noqa: E731
+        assert ("bf16" in str(jax.make_jaxpr(step)(s))) == (dtype == "bfloat16")
+        s2, loss = step(s)
         atoms = m.critic.apply(s2.critic, jnp.concatenate([obs, act], -1))
         mean, _ = m.actor.apply(s2.actor, obs)
         assert atoms.dtype == mean.dtype == loss.dtype == jnp.float32
