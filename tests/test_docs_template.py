@@ -42,6 +42,7 @@ def test_placeholders_fill_from_json_csv_and_manifest(results):
     ("{{c('bench/speed_h100/summary.csv', 'hazard', method='lsd')}}", "no column 'hazard'"),
     ("{{undefined_name + 1}}", "NameError"),
     ("text {{! x = 1 }} inline", "a line of its own"),
+    ("{{card('bench/speed_h100') : .2f}}", "Unknown format code"),
 ])
 def test_a_bad_placeholder_is_one_error_that_names_it(results, placeholder, says):
     with pytest.raises(TemplateError, match="page.md") as e:
