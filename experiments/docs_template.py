@@ -20,6 +20,7 @@ A placeholder that names a missing file, key or row is one `TemplateError` that 
 """
 from __future__ import annotations
 
+import functools
 import glob
 import os
 import re
@@ -39,7 +40,9 @@ class TemplateError(ManifestError):
 
 
 def functions(root: str = RESULTS) -> dict[str, Callable[..., Any]]:
-    """The functions a placeholder's expression may call, reading under `root`."""
+    """The functions a placeholder's expression may call, reading under `root`; each file is read once
+    per page, however many placeholders name it."""
+    json_of, csv_of, manifest_of = (functools.cache(f) for f in (read_json, read_csv, load_manifest))
 
     def path(rel: str) -> str:
         p = os.path.join(root, rel)
@@ -48,13 +51,13 @@ def functions(root: str = RESULTS) -> dict[str, Callable[..., Any]]:
         return p
 
     def j(file: str, key: str) -> Any:
-        v = dig(read_json(path(file)), key)
+        v = dig(json_of(path(file)), key)
         if v is None:
             raise TemplateError(f"{file} has no {key!r}")
         return v
 
     def c(file: str, column: str, **row: Any) -> Any:
-        header, rows = read_csv(path(file))
+        header, rows = csv_of(path(file))
         if column not in header:
             raise TemplateError(f"{file} has no column {column!r}")
         hits = [r for r in rows if all(r.get(k) == str(v) for k, v in row.items())]
@@ -63,7 +66,7 @@ def functions(root: str = RESULTS) -> dict[str, Callable[..., Any]]:
         return parse_cell(hits[0][column])
 
     def card(folder: str) -> str:
-        return load_manifest(path(folder))["device"]
+        return manifest_of(path(folder))["device"]
 
     def link(folder: str) -> str:
         return "results.md#" + anchor(path(folder))
