@@ -53,7 +53,8 @@ class SACConfig:
     # gradient written out, which stores no pairwise tensor on GPU; untimed there, slower on CPU)
     quantile_loss: str = "autodiff"
     # the dtype the actor's and critics' hidden layers compute in: "float32", or "bfloat16" (parameters,
-    # gradients, Adam and the outputs stay float32; about 40 % fewer bytes per update at large batches)
+    # gradients, Adam and the outputs stay float32; at large batches about 30 % fewer bytes per update, half
+    # with the fused quantile loss: docs/performance.md)
     hidden_dtype: str = "float32"
 
     @property
